@@ -1,0 +1,247 @@
+"""``railmr modes``, ``railmr sim``, ``railmr track`` and ``railmr compare`` (in-process engine)."""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+from pathlib import Path
+
+
+def add_params_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", metavar="FILE", default=None,
+                   help="ROS 2 params YAML (default: the shipped railmr.yaml)")
+
+
+def load_run_params(args, **overrides):
+    """Load the params mapping and apply command-line overrides (speed, duration, seed)."""
+    from railmr_msgs_py.params import load_params_file
+    from railmr_plant.parameters import plant_params_from_mapping
+
+    mapping = copy.deepcopy(load_params_file(args.params))
+    sim = mapping.setdefault("simulation", {})
+    for key, value in overrides.items():
+        if value is not None:
+            sim[key] = value
+    return mapping, plant_params_from_mapping(mapping)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("modes", help="modal analysis and critical (hunting) speed of the 17-DOF vehicle")
+    add_params_arg(p)
+    p.add_argument("--speed", type=float, default=None, metavar="KMH", help="speed in km/h (default: params)")
+    p.add_argument("--semi-active", action="store_true", help="without the passive lateral dampers (C2y = 0)")
+    p.add_argument("--json", metavar="FILE", help="write modes and critical speed as JSON")
+    p.set_defaults(func=cmd_modes)
+
+    p = sub.add_parser("sim", help="simulate one controller in-process (RMS / p2p of all 17 DOF)")
+    add_params_arg(p)
+    p.add_argument("--controller", default="passive", help="controller name (default: passive)")
+    p.add_argument("--speed", type=float, default=None, metavar="KMH")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--seed", type=int, default=None, help="track seed (default: params)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N", help="run N seeds (seed, seed+1, ...)")
+    p.add_argument("--method", choices=("time", "frequency"), default="time",
+                   help="time-domain run or the frequency-domain expected RMS (passive only)")
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--plots", metavar="DIR", help="write PSD (Fig 17) and time-history (Fig 18) figures")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("study", help="the main job: passive vs semi-active study with a report")
+    add_params_arg(p)
+    p.add_argument("--out", metavar="DIR", default="out/study")
+    p.add_argument("--seeds", type=int, default=20, metavar="N", help="seeds 1..N for the in-process tables")
+    p.add_argument("--reproduction-doc", metavar="FILE", default=None,
+                   help="also regenerate docs/reproduction.md (figures go to its figures/ folder)")
+    p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("track", help="generate track irregularities; PSD check and Figs 3-4")
+    add_params_arg(p)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--length", type=float, default=100_000.0, metavar="M", help="track length for the PSD check")
+    p.add_argument("--out", metavar="DIR", default="out/track", help="figure directory")
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=cmd_track)
+
+
+def cmd_modes(args) -> int:
+    from railmr_plant import analysis
+    from railmr_plant.vehicle import DOF_LABELS
+
+    _, pp = load_run_params(args, speed_kmh=args.speed)
+    c2y = 0.0 if args.semi_active else None
+    modes = analysis.modes(pp.vehicle, pp.simulation.speed_m_s, c2y=c2y)
+    v_crit, unstable = analysis.critical_speed(pp.vehicle, c2y=c2y)
+    print(f"17-DOF vehicle at {pp.simulation.speed_kmh:g} km/h"
+          f"{' (semi-active: C2y = 0)' if args.semi_active else ''}: {len(modes)} modes")
+    print(f"{'#':>3} {'freq [Hz]':>10} {'zeta':>8}  dominant DOF")
+    for i, m in enumerate(modes, 1):
+        kind = "" if m.eigenvalue.imag > 1e-9 else "  (real: corner frequency)"
+        print(f"{i:3d} {m.freq_hz:10.3f} {m.zeta:8.3f}  {m.dominant:6s} {DOF_LABELS[m.dominant]}{kind}")
+    if v_crit is None:
+        print("critical speed: none below 1500 km/h")
+    else:
+        print(f"critical (hunting) speed: {v_crit:.1f} km/h — unstable mode {unstable.freq_hz:.3f} Hz, "
+              f"dominant {unstable.dominant} ({DOF_LABELS[unstable.dominant]})")
+    if args.json:
+        from .results import write_json
+        write_json(args.json, {
+            "speed_kmh": pp.simulation.speed_kmh,
+            "modes": [{"freq_hz": m.freq_hz, "zeta": m.zeta, "dominant": m.dominant,
+                       "eigenvalue": [m.eigenvalue.real, m.eigenvalue.imag]} for m in modes],
+            "critical_speed_kmh": v_crit,
+            "critical_mode": None if unstable is None else {
+                "freq_hz": unstable.freq_hz, "dominant": unstable.dominant}})
+    return 0
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="run", disable=not sys.stderr.isatty() or total < 2)
+
+
+def cmd_sim(args) -> int:
+    from .results import aggregate, metrics, reduction_pct, write_json
+
+    mapping, pp = load_run_params(args, speed_kmh=args.speed, duration_s=args.duration, seed=args.seed)
+    seed0 = pp.simulation.seed
+    doc = {"controller": args.controller, "method": args.method, "speed_kmh": pp.simulation.speed_kmh,
+           "duration_s": pp.simulation.duration_s, "control_period_s": pp.simulation.control_period_s,
+           "seed": seed0, "track": {"constants": pp.track.constants, "psd_convention": pp.track.psd_convention}}
+    if args.method == "frequency":
+        if args.controller != "passive":
+            from railmr_msgs_py.errors import RailmrUserError
+            raise RailmrUserError("--method frequency is the linear passive vehicle only (--controller passive)")
+        from railmr_plant.analysis import frequency_response_rms
+        doc["rms"] = frequency_response_rms(pp.vehicle, pp.track, pp.simulation.speed_m_s,
+                                            dt=pp.simulation.control_period_s)
+        doc["p2p"] = {k: None for k in doc["rms"]}  # no peak-to-peak from a spectrum
+        doc["note"] = "expected (stationary) RMS from H(jw) and the track PSDs; p2p is not defined"
+        _print_table(doc, None)
+    else:
+        from .chains import build_chain
+        from .engine import run
+
+        seeds = list(range(seed0, seed0 + args.seeds))
+        runs, base_runs, per_seed = [], [], []
+        with _progress(len(seeds), f"sim {args.controller}") as bar:
+            for s in seeds:
+                r = run(pp, build_chain(args.controller, mapping, s), seed=s)
+                m = metrics(r.accelerations)
+                if args.controller != "passive":
+                    b = run(pp, build_chain("passive", mapping, s), seed=s)
+                    base_runs.append(b)
+                    bm = metrics(b.accelerations)
+                    m["reduction_pct"] = {"rms": reduction_pct(m["rms"], bm["rms"]),
+                                          "p2p": reduction_pct(m["p2p"], bm["p2p"])}
+                    m["passive"] = bm
+                runs.append(r)
+                per_seed.append(m)
+                bar.update()
+        if len(seeds) == 1:
+            doc.update(per_seed[0])
+            if args.controller != "passive":
+                doc["time_series"] = _time_series(runs[0])
+        else:
+            flat = [{"rms": m["rms"], "p2p": m["p2p"]} for m in per_seed]
+            doc.update(aggregate(flat))
+            doc["seeds"] = seeds
+            doc["per_seed"] = per_seed
+            if args.controller != "passive":
+                red = [{"rms": m["reduction_pct"]["rms"], "p2p": m["reduction_pct"]["p2p"]} for m in per_seed]
+                agg = aggregate(red)
+                doc["reduction_pct"] = {"rms": agg["rms"], "p2p": agg["p2p"],
+                                        "rms_sd": agg["rms_sd"], "p2p_sd": agg["p2p_sd"]}
+        _print_table(doc, len(seeds))
+        if args.plots:
+            from . import plots
+            out = Path(args.plots)
+            sets = {args.controller: runs}
+            if base_runs:
+                sets = {"passive": base_runs, args.controller: runs}
+            for key, (dofs, title) in plots.FIGS.items():
+                plots.plot_psds(sets, dofs, title, out / f"psd_{key}.png")
+            plots.plot_time_histories({k: v[0] for k, v in sets.items()}, ("yc", "phic", "thc"),
+                                      f"Car-body accelerations, seed {seeds[0]} (cf. paper Fig. 18)",
+                                      out / "time_carbody.png")
+            if args.controller != "passive":
+                plots.plot_damper_tracking(runs[0], out / "damper_tracking.png")
+            print(f"figures in {out}/")
+    if args.json:
+        write_json(args.json, doc)
+    return 0
+
+
+def _time_series(r, every: int = 10) -> dict:
+    """Down-sampled series for Figs 19-20 (every 10th sample = 100 Hz by default)."""
+    sl = slice(None, None, every)
+    return {"t": r.t[sl].tolist(),
+            "desired_force_n": r.desired_force_n[sl].tolist(), "damper_force_n": r.damper_force_n[sl].tolist(),
+            "active_force_n": r.active_force_n[sl].tolist(), "current_a": r.current_a[sl].tolist(),
+            "carbody_accel": r.accelerations[sl, :3].tolist()}
+
+
+def _print_table(doc: dict, n_seeds: int | None) -> None:
+    from railmr_plant.vehicle import DOF_LABELS
+
+    from .results import PAPER_RMS, UNITS
+    paper = PAPER_RMS["passive" if doc["controller"] == "passive" else "semi-active"]
+    sd = doc.get("rms_sd")
+    red = doc.get("reduction_pct", {}).get("rms") if isinstance(doc.get("reduction_pct"), dict) else None
+    head = f"{doc['controller']} at {doc['speed_kmh']:g} km/h, {doc['method']} domain"
+    if n_seeds:
+        head += f", {n_seeds} seed(s) from {doc['seed']}"
+    print(head)
+    print(f"{'DOF':7s} {'RMS':>10s} {'± sd':>8s} {'p2p':>9s} {'paper RMS':>10s} {'red. %':>7s}  unit")
+    for k, v in doc["rms"].items():
+        p2p = doc["p2p"].get(k)
+        print(f"{k:7s} {v:10.4f} {'' if not sd else f'{sd[k]:8.4f}':>8s} "
+              f"{'' if p2p is None else f'{p2p:9.4f}':>9s} {paper.get(k, float('nan')):10.4f} "
+              f"{'' if red is None else f'{red[k]:7.1f}':>7s}  {UNITS[k]}  {DOF_LABELS[k]}")
+
+
+def cmd_study(args) -> int:
+    from .study import run_study
+
+    mapping, _ = load_run_params(args)
+    out = Path(args.out)
+    doc = Path(args.reproduction_doc) if args.reproduction_doc else None
+    cmd = "railmr study" + (f" --reproduction-doc {args.reproduction_doc}" if doc else "")
+    run_study(mapping, out, list(range(1, args.seeds + 1)), doc_path=doc, command=cmd)
+    print(f"report: {out / 'report.md'}" + (f"; regenerated {doc}" if doc else ""))
+    return 0
+
+
+def cmd_track(args) -> int:
+    import numpy as np
+
+    from railmr_plant.track import generate_track, psd_check
+
+    from . import plots
+    from .results import write_json
+
+    _, pp = load_run_params(args)
+    chk = psd_check(pp.vehicle, pp.track, seed=args.seed, length_m=args.length)
+    sim = pp.simulation
+    n = sim.n_steps
+    ti = generate_track(pp.vehicle, pp.track, sim.speed_m_s, sim.control_period_s, n, args.seed)
+    out = Path(args.out)
+    plots.plot_track(ti.t, ti.alignment, chk.wavenumber, chk.alignment_sim, chk.alignment_analytic,
+                     "lateral alignment y_a", "m", out / "track_alignment.png",
+                     f"Lateral alignment at {sim.speed_kmh:g} km/h (cf. paper Fig. 3)")
+    plots.plot_track(ti.t, ti.cross_level, chk.wavenumber, chk.cross_level_sim, chk.cross_level_analytic,
+                     "cross-level θ_cl", "rad", out / "track_cross_level.png",
+                     f"Cross-level at {sim.speed_kmh:g} km/h (cf. paper Fig. 4)")
+    print(f"track: constants={pp.track.constants}, psd_convention={pp.track.psd_convention}")
+    print(f"PSD check over {chk.band_rad_m[0]}-{chk.band_rad_m[1]} rad/m on {chk.length_m / 1e3:g} km: "
+          f"max |Welch/analytic - 1| alignment {100 * chk.max_rel_error_alignment:.1f} %, "
+          f"cross-level {100 * chk.max_rel_error_cross_level:.1f} %")
+    print(f"10 s series: alignment RMS {1e3 * np.std(ti.alignment):.2f} mm, "
+          f"cross-level RMS {1e3 * np.std(ti.cross_level):.3f} mrad; figures in {out}/")
+    if args.json:
+        write_json(args.json, {"max_rel_error_alignment": chk.max_rel_error_alignment,
+                               "max_rel_error_cross_level": chk.max_rel_error_cross_level,
+                               "band_rad_m": list(chk.band_rad_m), "length_m": chk.length_m})
+    return 0
+
+

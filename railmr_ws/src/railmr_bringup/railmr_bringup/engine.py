@@ -1,0 +1,147 @@
+"""The in-process engine: plant, delays, controllers and dampers in one loop (no ROS).
+
+It runs the control period of :mod:`railmr_plant.interfaces` step by step; the
+lock-step ROS graph runs the same components in the same order, so for the same
+parameters and seed both give the same numbers.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from railmr_plant.interfaces import Actuator, DamperController, SystemController
+from railmr_plant.parameters import PlantParams
+from railmr_plant.plant import Plant
+
+
+@dataclass
+class Chain:
+    """A control configuration: which components close the loop.
+
+    ``None`` components make the passive vehicle (Table A1's viscous dampers in the plant).
+    """
+
+    name: str
+    system_controller: SystemController | None = None
+    damper_controller: DamperController | None = None
+    actuator: Actuator | None = None
+    sensing_delay_steps: int = 0
+    actuation_delay_steps: int = 0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def semi_active(self) -> bool:
+        return self.actuator is not None
+
+
+@dataclass
+class RunResult:
+    """Time series of one run (SI). Arrays are (n, ...) over the n recorded samples."""
+
+    controller: str
+    seed: int
+    dt: float
+    t: np.ndarray
+    accelerations: np.ndarray          # (n, 17)
+    accelerometers: np.ndarray         # (n, 4)
+    piston_displacement_m: np.ndarray  # (n, 2)
+    piston_velocity_m_s: np.ndarray    # (n, 2)
+    active_force_n: np.ndarray         # (n, 2)
+    desired_force_n: np.ndarray        # (n, 2)
+    damper_force_n: np.ndarray         # (n, 2)
+    current_a: np.ndarray              # (n, 2)
+    velocity_estimate_m_s: np.ndarray  # (n, 2)
+    alignment_m: np.ndarray            # (n,) track at the leading wheelset
+    cross_level_rad: np.ndarray        # (n,)
+
+
+class _Delay:
+    """A FIFO of ``steps`` periods, primed with zeros (nothing arrived yet)."""
+
+    def __init__(self, steps: int, shape):
+        self.buf = deque([np.zeros(shape) for _ in range(steps)])
+
+    def push(self, value: np.ndarray) -> np.ndarray:
+        if not self.buf:
+            return value
+        self.buf.append(value)
+        return self.buf.popleft()
+
+
+def run(params: PlantParams, chain: Chain, seed: int | None = None,
+        progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Simulate one run; samples with t >= 0 are recorded (the warm-up is not)."""
+    plant = Plant(params, semi_active=chain.semi_active, seed=seed)
+    if not chain.semi_active:
+        return _run_passive(plant, chain)
+    for comp in (chain.system_controller, chain.damper_controller, chain.actuator):
+        if comp is not None:
+            comp.reset()
+    n = plant.n_steps
+    rec = {k: np.zeros((n, w)) for k, w in (
+        ("acc", 17), ("sens", 4), ("x", 2), ("v", 2), ("fa", 2), ("fd", 2), ("f", 2), ("i", 2), ("ve", 2))}
+    sense_delay = _Delay(chain.sensing_delay_steps, 4)
+    act_delay = _Delay(chain.actuation_delay_steps, 2)
+    zeros2 = np.zeros(2)
+    total = n + plant.n_warmup
+    done = 0
+    while not plant.finished:
+        out = plant.outputs()
+        fa = fd = cur = ve = zeros2
+        force = zeros2
+        if chain.semi_active:
+            seen = sense_delay.push(out.accelerometers)
+            fa = chain.system_controller.step(seen) if chain.system_controller else zeros2
+            if chain.damper_controller is not None:
+                cmd = chain.damper_controller.step(seen, fa)
+                cur, fd, ve = cmd.current_a, cmd.desired_force_n, cmd.velocity_estimate_m_s
+            else:
+                fd = fa
+            applied = act_delay.push(cur if chain.damper_controller is not None else fd)
+            force = chain.actuator.step(out.piston_displacement_m, out.piston_velocity_m_s, applied)
+        j = plant.k
+        if j >= 0:
+            rec["acc"][j], rec["sens"][j] = out.accelerations, out.accelerometers
+            rec["x"][j], rec["v"][j] = out.piston_displacement_m, out.piston_velocity_m_s
+            rec["fa"][j], rec["fd"][j], rec["f"][j], rec["i"][j], rec["ve"][j] = fa, fd, force, cur, ve
+        plant.step(force)
+        done += 1
+        if progress is not None and done % 1000 == 0:
+            progress(done, total)
+    w0 = plant.n_warmup
+    return RunResult(controller=chain.name, seed=plant.seed, dt=plant.dt, t=plant.dt * np.arange(n),
+                     accelerations=rec["acc"], accelerometers=rec["sens"], piston_displacement_m=rec["x"],
+                     piston_velocity_m_s=rec["v"], active_force_n=rec["fa"], desired_force_n=rec["fd"],
+                     damper_force_n=rec["f"], current_a=rec["i"], velocity_estimate_m_s=rec["ve"],
+                     alignment_m=plant.track.alignment[w0:w0 + n],
+                     cross_level_rad=plant.track.cross_level[w0:w0 + n])
+
+
+def _run_passive(plant: Plant, chain: Chain) -> RunResult:
+    """Passive vehicle: no force input, so the loop is one matrix product per period.
+
+    Arithmetically identical to stepping :class:`Plant` with zero forces.
+    """
+    n, w0 = plant.n_steps, plant.n_warmup
+    Phi = plant.discrete.Phi
+    forcing = plant._forcing
+    states = np.empty((n, Phi.shape[0]))
+    x = plant.state
+    for k in range(w0 + n):
+        if k >= w0:
+            states[k - w0] = x
+        x = Phi @ x + forcing[k]
+    w = plant.track.w[w0:w0 + n]
+    acc = plant.discrete.accelerations(states, np.zeros((n, 2)), w)
+    nd = acc.shape[1]
+    z2 = np.zeros((n, 2))
+    return RunResult(controller=chain.name, seed=plant.seed, dt=plant.dt, t=plant.dt * np.arange(n),
+                     accelerations=acc, accelerometers=acc @ plant.sensor_matrix.T,
+                     piston_displacement_m=states[:, :nd] @ plant.damper_vectors.T,
+                     piston_velocity_m_s=states[:, nd:] @ plant.damper_vectors.T,
+                     active_force_n=z2, desired_force_n=z2, damper_force_n=z2.copy(), current_a=z2,
+                     velocity_estimate_m_s=z2, alignment_m=plant.track.alignment[w0:w0 + n],
+                     cross_level_rad=plant.track.cross_level[w0:w0 + n])

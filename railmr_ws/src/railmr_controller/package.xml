@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>railmr_controller</name>
+  <version>0.1.0</version>
+  <description>H-infinity system controller (yaw + rolling pendulum) and baseline controllers, system-controller node.</description>
+  <maintainer email="railmr@example.invalid">railmr developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>railmr_msgs_py</exec_depend>
+  <exec_depend>railmr_plant</exec_depend>
+  <exec_depend>railmr_damper</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""H-infinity system controller (yaw + rolling pendulum) and baseline controllers, system-controller node."""

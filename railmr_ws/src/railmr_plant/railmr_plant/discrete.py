@@ -1,0 +1,99 @@
+"""Exact discretisation of the linear 17-DOF plant at the control period.
+
+``x[k+1] = Phi x[k] + Gamma_u u[k] + Gamma_w0 w[k] + Gamma_w1 (w[k+1] - w[k])``
+
+* damper forces ``u`` are held constant over a period (zero-order hold: what a
+  1 kHz controller applies);
+* track inputs ``w`` are linear between samples (first-order hold, causal
+  triangle form), exact for the piecewise-linear interpolation of the generated
+  track.
+
+All three matrices come from one matrix exponential of an augmented matrix
+(Van Loan), so the discrete model is exact for these holds at any period; there is
+no integration step size to choose (the paper integrates with RK23 at 1e-5 s).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .vehicle import N_DOF, StateSpace
+
+
+class PlantDivergedError(RuntimeError):
+    """The plant's state left its plausible range (above the critical speed, or a bad input)."""
+
+
+@dataclass(frozen=True)
+class DiscretePlant:
+    """The discretised plant; ``step`` is pure (explicit state in, state out)."""
+
+    Phi: np.ndarray       # (34, 34)
+    Gamma_u: np.ndarray   # (34, 2)
+    Gamma_w0: np.ndarray  # (34, 16)
+    Gamma_w1: np.ndarray  # (34, 16)
+    dt: float
+    ss: StateSpace
+
+    @property
+    def n_states(self) -> int:
+        return self.Phi.shape[0]
+
+    def initial_state(self) -> np.ndarray:
+        """The vehicle at rest on the ideal track."""
+        return np.zeros(self.n_states)
+
+    def step(self, state: np.ndarray, u: np.ndarray, w: np.ndarray, w_next: np.ndarray | None = None
+             ) -> np.ndarray:
+        """Advance one control period.
+
+        ``u``: the two damper forces (N) held over the period, sign as in eq (11);
+        ``w``: the 16 track inputs at the start of the period, ``w_next`` at its end
+        (``None``: held constant).
+        """
+        x = self.Phi @ state + self.Gamma_u @ u + self.Gamma_w0 @ w
+        if w_next is not None:
+            x = x + self.Gamma_w1 @ (w_next - w)
+        return x
+
+    def track_forcing(self, w: np.ndarray) -> np.ndarray:
+        """Per-period track contribution ``Gamma_w0 w[k] + Gamma_w1 (w[k+1] - w[k])`` for a whole run.
+
+        ``w`` is ``(n + 1, 16)``; returns ``(n, 34)``. Precomputing it keeps the
+        closed-loop step to one 34x34 product.
+        """
+        return w[:-1] @ self.Gamma_w0.T + (w[1:] - w[:-1]) @ self.Gamma_w1.T
+
+    def accelerations(self, state: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The 17 accelerations q'' (SI) at the state, force and track sample (works on batches)."""
+        ss = self.ss
+        return state @ ss.C_acc.T + u @ ss.D_acc_u.T + w @ ss.D_acc_w.T
+
+    def check_finite(self, state: np.ndarray, limit: float = 1.0) -> None:
+        """Raise :class:`PlantDivergedError` if any displacement exceeds ``limit`` (m or rad)."""
+        q = state[:N_DOF]
+        if not np.all(np.isfinite(state)) or np.max(np.abs(q)) > limit:
+            raise PlantDivergedError(
+                f"plant diverged: max |q| = {np.max(np.abs(q)):.3g} (limit {limit}); the vehicle is "
+                "probably running above its critical (hunting) speed, or an input is not finite")
+
+
+def discretise(ss: StateSpace, dt: float) -> DiscretePlant:
+    """Exact ZOH (forces) / FOH (track) discretisation of ``ss`` at period ``dt``."""
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt!r}")
+    n, m_u, m_w = ss.A.shape[0], ss.B_u.shape[1], ss.B_w.shape[1]
+    m = m_u + m_w
+    B = np.hstack([ss.B_u, ss.B_w])
+    big = np.zeros((n + 2 * m, n + 2 * m))
+    big[:n, :n] = ss.A * dt
+    big[:n, n:n + m] = B * dt
+    big[n:n + m, n + m:] = np.eye(m)
+    E = expm(big)
+    Phi = E[:n, :n]
+    Gamma0 = E[:n, n:n + m]          # int_0^T e^{A s} ds B
+    Gamma1 = E[:n, n + m:]           # int_0^T e^{A s} (T - s)/T ds B  (ramp part)
+    return DiscretePlant(Phi=Phi, Gamma_u=Gamma0[:, :m_u], Gamma_w0=Gamma0[:, m_u:],
+                         Gamma_w1=Gamma1[:, m_u:], dt=float(dt), ss=ss)

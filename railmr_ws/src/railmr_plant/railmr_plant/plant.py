@@ -1,0 +1,92 @@
+"""The plant as one object: vehicle + track + exact discretisation + sensors.
+
+Used by the in-process engine and by the plant node alike, so both advance the
+vehicle with exactly the same arithmetic.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .discrete import DiscretePlant, discretise
+from .parameters import PlantParams
+from .track import TrackInputs, generate_track
+from .vehicle import N_DOF, accelerometer_matrix, build_matrices, state_space
+
+
+@dataclass(frozen=True)
+class PlantOutputs:
+    """What the plant reports at one sample (SI)."""
+
+    accelerations: np.ndarray        # (17,) q''
+    accelerometers: np.ndarray       # (4,) carbody_front, carbody_rear, bogie_front, bogie_rear
+    piston_displacement_m: np.ndarray  # (2,)
+    piston_velocity_m_s: np.ndarray    # (2,)
+
+
+class Plant:
+    """Vehicle + track for one run; :meth:`step` advances one control period.
+
+    ``semi_active=True`` removes the passive secondary lateral dampers (C2y = 0): the
+    MR dampers replace them (section 5).
+    """
+
+    def __init__(self, params: PlantParams, *, semi_active: bool, seed: int | None = None,
+                 divergence_limit: float = 1.0):
+        self.params = params
+        sim = params.simulation
+        self.dt = sim.control_period_s
+        self.speed_m_s = sim.speed_m_s
+        self.semi_active = semi_active
+        self.matrices = build_matrices(params.vehicle, self.speed_m_s, c2y=0.0 if semi_active else None)
+        self.discrete: DiscretePlant = discretise(state_space(self.matrices), self.dt)
+        self.sensor_matrix = accelerometer_matrix(params.vehicle)
+        self.damper_vectors = self.matrices.damper_vectors
+        self.seed = sim.seed if seed is None else int(seed)
+        self.n_warmup = int(round(sim.warmup_s / self.dt))
+        self.n_steps = sim.n_steps
+        # samples t_{-warmup} .. t_{n}: n + 1 samples for n periods (FOH needs the end sample)
+        self.track: TrackInputs = generate_track(
+            params.vehicle, params.track, self.speed_m_s, self.dt, self.n_warmup + self.n_steps + 1,
+            self.seed, t0=-self.n_warmup * self.dt)
+        self._forcing = self.discrete.track_forcing(self.track.w)
+        self.divergence_limit = divergence_limit
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = self.discrete.initial_state()
+        self.k = -self.n_warmup            # index of the present sample (t_k = k dt)
+        self.last_force = np.zeros(2)      # plant-convention u held since the last step
+
+    @property
+    def time_s(self) -> float:
+        return self.k * self.dt
+
+    @property
+    def finished(self) -> bool:
+        return self.k >= self.n_steps
+
+    def _row(self) -> int:
+        return self.k + self.n_warmup
+
+    def outputs(self) -> PlantOutputs:
+        """Outputs at the present sample, with the force held since the previous period."""
+        w = self.track.w[self._row()]
+        acc = self.discrete.accelerations(self.state, self.last_force, w)
+        q, qd = self.state[:N_DOF], self.state[N_DOF:]
+        return PlantOutputs(accelerations=acc, accelerometers=self.sensor_matrix @ acc,
+                            piston_displacement_m=self.damper_vectors @ q,
+                            piston_velocity_m_s=self.damper_vectors @ qd)
+
+    def step(self, damper_force_n: np.ndarray) -> None:
+        """Advance one period with the damper forces (damper convention, N) held over it."""
+        if self.finished:
+            raise RuntimeError("the run is finished")
+        u = -np.asarray(damper_force_n, dtype=float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"damper forces must be 2 finite numbers, got {damper_force_n!r}")
+        self.state = self.discrete.Phi @ self.state + self.discrete.Gamma_u @ u + self._forcing[self._row()]
+        self.last_force = u
+        self.k += 1
+        self.discrete.check_finite(self.state, self.divergence_limit)
