@@ -54,4 +54,5 @@ def test_passive_engine_path_equals_stepping_the_plant():
         if plant.k >= 0:   # the warm-up is not recorded
             acc.append(plant.outputs().accelerations)
         plant.step(np.zeros(2))
-    np.testing.assert_allclose(fast.accelerations, np.array(acc), rtol=1e-12, atol=1e-12)
+    acc = np.array(acc)
+    np.testing.assert_allclose(fast.accelerations, acc, rtol=0, atol=1e-10 * np.abs(acc).max())

@@ -123,17 +123,10 @@ def run(params: PlantParams, chain: Chain, seed: int | None = None,
 def _run_passive(plant: Plant, chain: Chain) -> RunResult:
     """Passive vehicle: no force input, so the loop is one matrix product per period.
 
-    Arithmetically identical to stepping :class:`Plant` with zero forces.
+    The same linear recursion as stepping :class:`Plant` with zero forces (modal form, equal to rounding).
     """
     n, w0 = plant.n_steps, plant.n_warmup
-    Phi = plant.discrete.Phi
-    forcing = plant._forcing
-    states = np.empty((n, Phi.shape[0]))
-    x = plant.state
-    for k in range(w0 + n):
-        if k >= w0:
-            states[k - w0] = x
-        x = Phi @ x + forcing[k]
+    states = plant.discrete.free_response(plant.state, plant.track.w[:w0 + n])[w0:]
     w = plant.track.w[w0:w0 + n]
     acc = plant.discrete.accelerations(states, np.zeros((n, 2)), w)
     nd = acc.shape[1]

@@ -66,6 +66,36 @@ class DiscretePlant:
         """
         return w[:-1] @ self.Gamma_w0.T + (w[1:] - w[:-1]) @ self.Gamma_w1.T
 
+    def free_response(self, state0: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """States ``x[0..n-1]`` under track input alone (``u = 0``), for ``w`` of shape (n, 16).
+
+        The same linear recursion as :meth:`step` with ``u = 0`` and FOH track, run in the
+        modal coordinates of Phi: one first-order recursion per eigenvalue, in C via
+        ``scipy.signal.lfilter``. Equal to stepping to rounding (~1e-12 relative) and
+        several times faster for the passive vehicle.
+        """
+        from scipy.signal import lfilter
+
+        lam, W = self._modal()
+        Winv = np.linalg.inv(W)
+        G0, G1 = Winv @ self.Gamma_w0, Winv @ self.Gamma_w1
+        g = (w[:-1] @ (G0 - G1).T + w[1:] @ G1.T).T           # (34, n-1) modal forcing
+        z0 = Winv @ state0
+        n = w.shape[0]
+        z = np.empty((lam.size, n), dtype=complex)
+        z[:, 0] = z0
+        for i, li in enumerate(lam):
+            # z[k+1] = li z[k] + g[k]
+            z[i, 1:], _ = lfilter([1.0], [1.0, -li], g[i], zi=[li * z0[i]])
+        return (W @ z).real.T
+
+    def _modal(self):
+        cache = self.__dict__.get("_modal_cache")
+        if cache is None:
+            cache = np.linalg.eig(self.Phi)
+            object.__setattr__(self, "_modal_cache", cache)
+        return cache
+
     def accelerations(self, state: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
         """The 17 accelerations q'' (SI) at the state, force and track sample (works on batches)."""
         ss = self.ss

@@ -50,9 +50,16 @@ class Plant:
         self.track: TrackInputs = generate_track(
             params.vehicle, params.track, self.speed_m_s, self.dt, self.n_warmup + self.n_steps + 1,
             self.seed, t0=-self.n_warmup * self.dt)
-        self._forcing = self.discrete.track_forcing(self.track.w)
+        self._forcing_cache = None
         self.divergence_limit = divergence_limit
         self.reset()
+
+    @property
+    def _forcing(self) -> np.ndarray:
+        """Per-period track forcing (computed on first use; the passive fast path never needs it)."""
+        if self._forcing_cache is None:
+            self._forcing_cache = self.discrete.track_forcing(self.track.w)
+        return self._forcing_cache
 
     def reset(self) -> None:
         self.state = self.discrete.initial_state()
