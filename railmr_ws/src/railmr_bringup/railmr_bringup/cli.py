@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "railmr_damper.cli",                 # damper loops | identify | train-anfis
     "railmr_controller.cli",             # control synth
     "railmr_bringup.commands_graph",     # launch, replay, report
+    "railmr_bringup.commands_record",    # record, replay, report, bag
 )
 
 

@@ -47,6 +47,18 @@ def register(sub) -> None:
     p.add_argument("--plots", metavar="DIR", help="write PSD (Fig 17) and time-history (Fig 18) figures")
     p.set_defaults(func=cmd_sim)
 
+    p = sub.add_parser("compare", help="compare controllers over many seeds (Tables 3-4, Figs 17-22)")
+    add_params_arg(p)
+    p.add_argument("--controllers", default="passive,hinf,skyhook",
+                   help="comma-separated controller names (passive is always run as the baseline)")
+    p.add_argument("--seeds", type=int, default=20, metavar="N", help="seeds seed..seed+N-1")
+    p.add_argument("--seed", type=int, default=1, help="first seed")
+    p.add_argument("--speed", type=float, default=None, metavar="KMH")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--jobs", type=int, default=0, help="worker processes (default: CPU count)")
+    p.add_argument("--out", metavar="DIR", default="out/compare")
+    p.set_defaults(func=cmd_compare)
+
     p = sub.add_parser("study", help="the main job: passive vs semi-active study with a report")
     add_params_arg(p)
     p.add_argument("--out", metavar="DIR", default="out/study")
@@ -198,6 +210,18 @@ def _print_table(doc: dict, n_seeds: int | None) -> None:
         print(f"{k:7s} {v:10.4f} {'' if not sd else f'{sd[k]:8.4f}':>8s} "
               f"{'' if p2p is None else f'{p2p:9.4f}':>9s} {paper.get(k, float('nan')):10.4f} "
               f"{'' if red is None else f'{red[k]:7.1f}':>7s}  {UNITS[k]}  {DOF_LABELS[k]}")
+
+
+def cmd_compare(args) -> int:
+    from .compare import run_compare
+
+    mapping, _ = load_run_params(args, speed_kmh=args.speed, duration_s=args.duration)
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    out = Path(args.out)
+    summary = run_compare(mapping, names, seeds, out, jobs=args.jobs or None)
+    print(f"table: {out / 'compare.md'}; summary: {out / 'summary.json'}; figures in {out}/")
+    return 0 if summary else 1
 
 
 def cmd_study(args) -> int:

@@ -68,6 +68,11 @@
       wavenumber_max_rad_m: 30.0   # highest generated spatial frequency (rad/m)
       include_cross_level: true
 
+    loop:                          # the semi-active loop (sections 4.1, 5)
+      sensing_delay_s: 0.025       # accelerometers -> controllers (on the topics: sensor-delay relay)
+      actuation_delay_s: 0.025     # current command -> damper (in the damper controller's output)
+                                   # total 50 ms as in section 5; each rounded to whole control periods
+
     damper:                        # modified Bouc-Wen, eqs (19)-(23), Table 2 (paper units: mm, N, s)
       c0a_n_s_per_mm: 8.4
       c0b_n_s_per_mm_per_a: 11.23
@@ -83,3 +88,62 @@
       current_max_a: 1.2
       driver_time_constant_s: 0.0  # first-order current-driver lag (0 = ideal driver)
       dampers_per_bogie: 1
+
+    velocity_estimator:            # piston velocity from the accelerometers only (section 4.3)
+      cutoff_hz: 0.05              # H(s) = s/(s+wc)^2 (order 2, drift free) or 1/(s+wc) (order 1)
+      order: 2
+      max_abs_accel_m_s2: 200.0    # finite accelerometer samples are clipped to this
+      max_abs_velocity_m_s: 5.0    # and the estimate to this
+
+    damper_controller:             # limiter (eq 38) + inverse model (section 4.3)
+      inverse: anfis               # anfis (the paper) | exact (algebraic inverse of eqs 19-23)
+      velocity_source: estimate    # estimate (accelerometers) | measured (true piston velocity)
+      state_source: model          # model (open-loop Bouc-Wen observer) | actuator (ideal study)
+      limiter: true
+
+    anfis:                         # ANFIS inverse model (section 3.2) and its training data (3.2.1)
+      model_file: ""               # "" = the model shipped in railmr_damper/data/anfis_inverse.npz
+      mfs_per_input: 2             # grid partition, generalised-bell MFs: 2^5 = 32 rules
+      epochs: 300                  # hybrid learning: LSE consequents + Adam on the premise
+      learning_rate: 0.01
+      ridge: 1.0e-8
+      seed: 7
+      data_duration_s: 20.0        # first half trains, second half checks
+      data_rate_hz: 1000.0
+      data_band_hz: 3.0
+      data_displacement_amplitude_m: 0.040
+      data_current_max_a: 1.0
+      input_margin: 0.1            # inputs clipped to the training range +- 10 %
+
+    controller:                    # system controllers, section 4.2 (eqs 30-37); docs/controller.md
+      default: hinf                # passive | hinf | hinf-ideal-inverse | active-hinf | skyhook | hinf-delay | active-hinf-delay
+      alpha: 8.0                   # eq (37), as printed
+      beta: 1.0                    # eq (37), as printed
+      eq37_gain_compensation: true # K_L x 2/alpha, K_Y x 1/beta: the loop applied is the loop designed
+      # Weights alpha*W(s) of eqs (32)-(33), (35)-(36), coefficients exactly as printed.
+      #   weight_reading: inverted = use 1/W (peak at the body modes, force penalty rising with
+      #   frequency: what the text describes); printed = W as printed (notch / low-pass)
+      weight_reading: inverted
+      yaw_acc_weight:     {gain: 1.0,    num: [1.0, 1.17, 25.0],      den: [1.0, 15.54, 25.0]}
+      yaw_force_weight:   {gain: 1.0e-5, num: [1.0, 132.0, 507400.0], den: [20.0, 3532.0, 507400.0]}  # printed alpha 1e-6
+      lateral_acc_weight: {gain: 1.0,    num: [1.0, 2.77, 23.0],      den: [1.0, 15.54, 23.0]}
+      lateral_force_weight: {gain: 1.0e-5, num: [1.0, 132.0, 507400.0], den: [20.0, 3532.0, 507400.0]}  # printed alpha 1e-6
+      design_c2y: table            # C2y in the design models: table (as printed) | zero (the semi-active plant)
+      lateral_a_row3: corrected    # eq (34) A_L row 3: corrected (restoring) | as_printed (unstable)
+      lateral_performance: acceleration  # z_L: acceleration (C1L) | velocity (text)
+      force_scale_n: 1000.0        # synthesis in kN
+      sensor_noise_m_s2: 1.0e-3    # regularising accelerometer noise (SB10AD assumption A4)
+      synthesis_timeout_s: 30.0    # SB10AD runs in a child process, killed after this
+      gamma_min: 1.0e-3            # gamma bisection bounds
+      gamma_max: 1.0e+4
+      gamma_tol: 1.0e-3
+      gamma_factor: 1.1            # central controller at 1.1 x gamma_opt (avoids the singular optimum)
+      verify_tol: 0.02             # verified closed-loop norm <= gamma (1 + verify_tol)
+      discretisation: tustin       # tustin | zoh, at simulation.control_period_s
+      # hinf-delay (delay-aware design): Pade model of the loop delay + force weight used as given
+      design_delay_s: 0.051        # 50 ms sensing + actuation, + 1 ms sample/hold
+      pade_order: 3
+      delay_design_c2y: zero       # hinf-delay designs on the semi-active plant (no passive C2y)
+      delay_force_weight: {gain: 3.0e-6, num: [2.533e-2, 0.2228, 1.0], den: [2.814e-5, 7.427e-3, 1.0]}  # 1 Hz -> 30 Hz high-pass, x900
+      skyhook_c_n_s_per_m: 60000.0 # skyhook gain per damper
+      skyhook_leak_hz: 0.1         # drift-free integrator corner

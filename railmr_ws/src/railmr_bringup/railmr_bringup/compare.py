@@ -1,0 +1,129 @@
+"""``railmr compare``: controllers over many seeds, tables like Tables 3-4, figures like Figs 17-22.
+
+Each (controller, seed) run is independent, so they are spread over worker processes.
+Reductions are against the passive run of the same seed.
+"""
+from __future__ import annotations
+
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from railmr_plant.vehicle import DOF_LABELS, DOF_NAMES
+
+from .results import PAPER_P2P, PAPER_RMS, UNITS, metrics, reduction_pct, write_json
+
+_MAPPING: dict | None = None
+
+
+def _init(mapping):
+    global _MAPPING
+    _MAPPING = mapping
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _one(job):
+    """Run one (controller, seed); return metrics and, for the first seed, the run itself."""
+    name, seed, keep = job
+    from railmr_plant.parameters import plant_params_from_mapping
+
+    from .chains import build_chain
+    from .engine import run
+    pp = plant_params_from_mapping(_MAPPING)
+    r = run(pp, build_chain(name, _MAPPING, seed), seed=seed)
+    return name, seed, metrics(r.accelerations), (r if keep else None)
+
+
+def run_compare(mapping: dict, names: list[str], seeds: list[int], out: Path, jobs: int | None = None) -> dict:
+    from tqdm import tqdm
+
+    from .chains import build_chain
+
+    names = ["passive"] + [n for n in names if n != "passive"]
+    for n in names:  # fail fast on unknown names, before any worker starts
+        build_chain(n, mapping) if n in ("passive", "test-linear") else _check_name(n)
+    out.mkdir(parents=True, exist_ok=True)
+    keep_seeds = set(seeds[:4])   # runs kept for the PSD / time-history figures
+    jobs_list = [(n, s, s in keep_seeds) for n in names for s in seeds]
+    res: dict = {n: {} for n in names}
+    kept: dict = {n: [] for n in names}
+    workers = jobs or os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(mapping,)) as pool, \
+            tqdm(total=len(jobs_list), desc="compare", unit="run", disable=None) as bar:
+        for name, seed, m, r in pool.map(_one, jobs_list):
+            res[name][seed] = m
+            if r is not None:
+                kept[name].append(r)
+            bar.update()
+    summary = _summarise(res, seeds)
+    write_json(out / "summary.json", summary)
+    (out / "compare.md").write_text(_markdown(summary, seeds))
+    _figures(kept, out)
+    print((out / "compare.md").read_text())
+    return summary
+
+
+def _check_name(name: str) -> None:
+    from .chains import CHAINS
+    if name not in CHAINS:
+        from railmr_msgs_py.errors import RailmrUserError
+        raise RailmrUserError(f"unknown controller {name!r} (known: {', '.join(sorted(CHAINS))})")
+
+
+def _summarise(res: dict, seeds: list[int]) -> dict:
+    base = res["passive"]
+    summary = {"seeds": seeds, "controllers": {}}
+    for name, per_seed in res.items():
+        entry = {}
+        for metric in ("rms", "p2p"):
+            vals = np.array([[per_seed[s][metric][k] for k in DOF_NAMES] for s in seeds])
+            red = np.array([[reduction_pct(per_seed[s][metric], base[s][metric])[k] for k in DOF_NAMES]
+                            for s in seeds])
+            sd = lambda a: a.std(axis=0, ddof=1) if len(seeds) > 1 else np.zeros(a.shape[1])  # noqa: E731
+            entry[metric] = {k: {"mean": float(m), "sd": float(d)} for k, m, d in zip(DOF_NAMES, vals.mean(0), sd(vals))}
+            entry.setdefault("reduction_pct", {})[metric] = {
+                k: {"mean": float(m), "sd": float(d)} for k, m, d in zip(DOF_NAMES, red.mean(0), sd(red))}
+        summary["controllers"][name] = entry
+    return summary
+
+
+def _markdown(summary: dict, seeds: list[int]) -> str:
+    ctrls = list(summary["controllers"])
+    semi = [c for c in ctrls if c != "passive"]
+    lines = [f"RMS reduction vs passive (mean ± sd over seeds {seeds[0]}-{seeds[-1]}, {len(seeds)} seeds; "
+             "positive = better than passive). Paper: semi-active column of Tables 3-4.", "",
+             "| DOF | unit | passive RMS | paper | " + " | ".join(semi) + " |",
+             "|---|---|---|---|" + "---|" * len(semi)]
+    pas = summary["controllers"]["passive"]
+    for k in DOF_NAMES:
+        paper = 100 * (PAPER_RMS["passive"][k] - PAPER_RMS["semi-active"][k]) / PAPER_RMS["passive"][k]
+        cells = [f"{summary['controllers'][c]['reduction_pct']['rms'][k]['mean']:+.1f} ± "
+                 f"{summary['controllers'][c]['reduction_pct']['rms'][k]['sd']:.1f} %" for c in semi]
+        lines.append(f"| {k} ({DOF_LABELS[k]}) | {UNITS[k]} | {pas['rms'][k]['mean']:.4f} | {paper:+.1f} % | "
+                     + " | ".join(cells) + " |")
+    lines += ["", "Peak-to-peak reduction vs passive (car body, Table 3):", "",
+              "| DOF | passive p2p | paper | " + " | ".join(semi) + " |", "|---|---|---|" + "---|" * len(semi)]
+    for k in ("yc", "phic", "thc"):
+        paper = 100 * (PAPER_P2P["passive"][k] - PAPER_P2P["semi-active"][k]) / PAPER_P2P["passive"][k]
+        cells = [f"{summary['controllers'][c]['reduction_pct']['p2p'][k]['mean']:+.1f} ± "
+                 f"{summary['controllers'][c]['reduction_pct']['p2p'][k]['sd']:.1f} %" for c in semi]
+        lines.append(f"| {k} | {pas['p2p'][k]['mean']:.4f} | {paper:+.1f} % | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _figures(kept: dict, out: Path) -> None:
+    from . import plots
+    for key, (dofs, title) in plots.FIGS.items():
+        plots.plot_psds(kept, dofs, title, out / f"psd_{key}.png")
+    first = {n: rs[0] for n, rs in kept.items() if rs}
+    plots.plot_time_histories(first, ("yc", "phic", "thc"), "Car-body accelerations (cf. paper Fig. 18)",
+                              out / "time_carbody.png")
+    for n, r in first.items():
+        if n != "passive" and np.any(r.current_a):
+            plots.plot_damper_tracking(r, out / f"damper_tracking_{n}.png",
+                                       title=f"{n}: MR damper force and current (cf. paper Figs 19-20)")
+
+

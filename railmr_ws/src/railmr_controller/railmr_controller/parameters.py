@@ -1,0 +1,100 @@
+"""Typed parameters of the system controllers (section 4.2, eqs 30-37).
+
+Loaded from the ``controller:`` section of the one YAML file
+(``railmr_msgs_py/config/railmr.yaml``) with :func:`load_controller_params`.
+Each choice between the printed reading of the paper and a corrected one is a
+named parameter (see docs/controller.md, "Errata decisions (H∞)").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+from railmr_msgs_py.params import (ParameterError, bounded, dataclass_from_section,
+                                   load_params_file, section)
+
+
+@dataclass(frozen=True)
+class WeightParams:
+    """One weight ``alpha * W(s)``, ``W = num(s) / den(s)`` (eqs 32, 33, 35, 36)."""
+
+    gain: float = bounded(gt=0)
+    num: tuple[float, ...] = ()
+    den: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        if not self.num or not self.den or len(self.num) > len(self.den):
+            raise ParameterError("controller weight: num/den must be non-empty and proper")
+        if self.den[0] == 0:
+            raise ParameterError("controller weight: leading denominator coefficient is 0")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """The ``controller:`` section. SI units unless the name says otherwise."""
+
+    default: str
+    #: eq (37): u1 = (alpha u_L + beta u_Y)/2, u2 = (alpha u_L - beta u_Y)/2
+    alpha: float = bounded(min=0)
+    beta: float = bounded(min=0)
+    #: "printed": W of eqs 32-36 used as printed (notch on the acceleration, low-pass on
+    #: the force); "inverted": 1/W (peak around the body modes, high-pass on the force),
+    #: which is what the text says the weights do.
+    weight_reading: Literal["printed", "inverted"] = "inverted"
+    yaw_acc_weight: WeightParams = field(default_factory=lambda: WeightParams(1.0, (1, 1.17, 25), (1, 15.54, 25)))
+    yaw_force_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(1e-6, (1, 132, 507400), (20, 3532, 507400)))
+    lateral_acc_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(1.0, (1, 2.77, 23), (1, 15.54, 23)))
+    lateral_force_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(1e-6, (1, 132, 507400), (20, 3532, 507400)))
+    #: secondary lateral damping in the design models (eqs 31, 34): "table" = Table A1's
+    #: C2y (as printed), "zero" = the semi-active plant, whose passive dampers are removed.
+    design_c2y: Literal["table", "zero"] = "table"
+    #: eq (34) row 3 of A_L: "corrected" (restoring roll stiffness/damping, as eq 29) or
+    #: "as_printed" (no minus signs: unstable roll).
+    lateral_a_row3: Literal["corrected", "as_printed"] = "corrected"
+    #: z_L of eq (34): "acceleration" (C1L is the acceleration row) or "velocity" (text).
+    lateral_performance: Literal["acceleration", "velocity"] = "acceleration"
+    #: numerical scaling of the control input: the synthesised K outputs force / scale.
+    force_scale_n: float = bounded(gt=0, unit="N", default=1000.0)
+    #: regularisation: accelerometer noise input of this size (m/s^2 per unit noise).
+    sensor_noise_m_s2: float = bounded(gt=0, unit="m/s^2", default=1e-3)
+    synthesis_timeout_s: float = bounded(gt=0, unit="s", default=30.0)
+    #: bounds of the gamma bisection (python-control's hinfsyn starts SB10AD at 1e100)
+    gamma_max: float = bounded(gt=0, default=1e4)
+    gamma_min: float = bounded(gt=0, default=1e-3)
+    gamma_tol: float = bounded(gt=0, max=0.5, default=1e-3)
+    #: the controller is the central suboptimal one at gamma = gamma_factor * gamma_opt
+    gamma_factor: float = bounded(min=1, max=100, default=1.1)
+    #: relative tolerance of the independent norm check (verified <= gamma (1 + tol))
+    verify_tol: float = bounded(gt=0, max=1, default=0.02)
+    discretisation: Literal["tustin", "zoh"] = "tustin"
+    #: eq (37): scale K_L by 2/alpha and K_Y by 1/beta so that the loop applied is the loop
+    #: designed (B2L = 2/M_c, B2Y = l^2/J_cz); false = as printed (alpha = 8: 4x K_L)
+    eq37_gain_compensation: bool = True
+    #: delay-aware H-infinity (``hinf-delay``): force weight (used as given, not inverted)
+    delay_force_weight: WeightParams = field(default_factory=lambda: WeightParams(
+        3e-6, (2.533e-2, 0.2228, 1.0), (2.814e-5, 7.427e-3, 1.0)))
+    #: C2y of the hinf-delay design models (see design_c2y)
+    delay_design_c2y: Literal["table", "zero"] = "zero"
+    #: loop delay modelled by a Pade approximant of this order in the hinf-delay design
+    design_delay_s: float = bounded(min=0, unit="s", default=0.05)
+    pade_order: int = bounded(min=1, max=6, default=3)
+    #: skyhook (clipped): force = c_sky * absolute velocity at the damper point
+    skyhook_c_n_s_per_m: float = bounded(min=0, unit="N s/m", default=60000.0)
+    #: corner of the leaky integrator acceleration -> velocity (drift-free), Hz
+    skyhook_leak_hz: float = bounded(gt=0, unit="Hz", default=0.1)
+
+    def with_(self, **changes) -> "ControllerParams":
+        """A copy with some fields changed (for tests and studies)."""
+        return replace(self, **changes)
+
+
+def controller_params_from_mapping(params) -> ControllerParams:
+    return dataclass_from_section(ControllerParams, section(params, "controller"), "controller")
+
+
+def load_controller_params(path=None) -> ControllerParams:
+    """Load the ``controller:`` section of a ROS 2 params YAML file (default: the shipped one)."""
+    return controller_params_from_mapping(load_params_file(path))

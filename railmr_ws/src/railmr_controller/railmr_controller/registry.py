@@ -1,0 +1,132 @@
+"""The system controllers by name, and what each needs from the damper side.
+
+:func:`build_system_controller` returns the :class:`SystemController` of a name (``None``
+for ``passive``: the passive vehicle runs with no components). The damper-side pieces
+(force limiter eq 38, ANFIS / exact inverse, virtual MR damper) are built in
+``railmr_damper``; :data:`CONTROLLERS` says which each name needs, so the chains can be
+composed (``railmr_bringup``):
+
+=====================  =====================  ==================================  ============
+name                   system controller      damper controller                   actuator
+=====================  =====================  ==================================  ============
+passive                none                   none                                none (C2y)
+hinf                   H∞ (paper structure)   limiter (eq 38) + ANFIS inverse      MR damper
+hinf-ideal-inverse     H∞ (paper structure)   limiter (eq 38) + exact inverse      MR damper
+active-hinf            H∞ (paper structure)   none                                 IdealActuator
+skyhook                skyhook (clipped)      limiter (eq 38) + ANFIS inverse      MR damper
+hinf-delay             delay-aware H∞         limiter (eq 38) + ANFIS inverse      MR damper
+active-hinf-delay      delay-aware H∞         none                                 IdealActuator
+=====================  =====================  ==================================  ============
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Literal
+
+from railmr_msgs_py.errors import RailmrUserError
+
+DamperSide = Literal["none", "limiter+anfis", "limiter+exact-inverse"]
+ActuatorKind = Literal["none", "mr-damper", "ideal"]
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    description: str
+    system: Literal["none", "hinf", "hinf-delay", "skyhook"]
+    damper_side: DamperSide
+    actuator: ActuatorKind
+
+    @property
+    def semi_active(self) -> bool:
+        """True if the plant runs without its passive lateral dampers (C2y = 0)."""
+        return self.actuator != "none"
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {s.name: s for s in (
+    ControllerSpec("passive", "Table A1 passive viscous dampers (C2y), no control", "none", "none", "none"),
+    ControllerSpec("hinf", "H-infinity K_Y + K_L (eqs 31-37, corrected), MR dampers, ANFIS inverse",
+                   "hinf", "limiter+anfis", "mr-damper"),
+    ControllerSpec("hinf-ideal-inverse", "as hinf, exact inverse of the damper model instead of ANFIS",
+                   "hinf", "limiter+exact-inverse", "mr-damper"),
+    ControllerSpec("active-hinf", "the hinf system controller on an ideal force actuator (no damper limits)",
+                   "hinf", "none", "ideal"),
+    ControllerSpec("skyhook", "clipped skyhook on the car-body damper-point velocity, MR dampers",
+                   "skyhook", "limiter+anfis", "mr-damper"),
+    ControllerSpec("hinf-delay", "delay-aware H-infinity (Pade loop-delay model, force roll-off), MR dampers",
+                   "hinf-delay", "limiter+anfis", "mr-damper"),
+    ControllerSpec("active-hinf-delay", "the hinf-delay system controller on an ideal force actuator",
+                   "hinf-delay", "none", "ideal"),
+)}
+
+_DESIGN_CACHE: dict[str, object] = {}
+
+
+class UnknownControllerError(RailmrUserError):
+    pass
+
+
+def controller_names() -> tuple[str, ...]:
+    return tuple(CONTROLLERS)
+
+
+def spec(name: str) -> ControllerSpec:
+    try:
+        return CONTROLLERS[name]
+    except KeyError:
+        raise UnknownControllerError(
+            f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})") from None
+
+
+def _params(params):
+    from railmr_msgs_py.params import load_params_file
+    from railmr_plant.parameters import plant_params_from_mapping
+
+    from .parameters import controller_params_from_mapping
+    mapping = load_params_file(params) if params is None or not isinstance(params, dict) else params
+    return mapping, plant_params_from_mapping(mapping), controller_params_from_mapping(mapping)
+
+
+def hinf_design(params=None, variant: str = "paper"):
+    """The (cached) :class:`~railmr_controller.design.HinfDesign` for these parameters."""
+    from .design import design_hinf
+    mapping, pp, cp = _params(params)
+    key = hashlib.sha256(json.dumps([mapping.get("controller"), mapping.get("vehicle"),
+                                     pp.simulation.control_period_s, variant],
+                                    sort_keys=True, default=str).encode()).hexdigest()
+    if key not in _DESIGN_CACHE:
+        _DESIGN_CACHE[key] = design_hinf(pp.vehicle, cp, pp.simulation.control_period_s, variant)
+    return _DESIGN_CACHE[key]
+
+
+def build_system_controller(name: str, params=None, *, design_file=None):
+    """The :class:`SystemController` called ``name`` (``None`` for ``passive``).
+
+    ``params``: a loaded ``ros__parameters`` mapping, a params-file path, or ``None`` (the
+    shipped file). ``design_file``: a saved H-infinity design (:mod:`.io`) to use instead
+    of synthesising (synthesis takes a few seconds; designs are cached per parameters).
+    """
+    s = spec(name)
+    if s.system == "none":
+        return None
+    if s.system == "skyhook":
+        from .baselines import SkyhookController
+        _, pp, cp = _params(params)
+        return SkyhookController(cp.skyhook_c_n_s_per_m, pp.simulation.control_period_s, cp.skyhook_leak_hz)
+    if design_file is not None:
+        from .io import load_design
+        design = load_design(design_file)
+    else:
+        design = hinf_design(params, "paper" if s.system == "hinf" else "delay")
+    return design.system_controller(name)
+
+
+def build_actuator(name: str):
+    """The actuator a name needs from this package: :class:`IdealActuator` for ``active-*``
+    names, ``None`` otherwise (MR dampers come from railmr_damper, or the passive plant)."""
+    if spec(name).actuator == "ideal":
+        from .actuators import IdealActuator
+        return IdealActuator()
+    return None

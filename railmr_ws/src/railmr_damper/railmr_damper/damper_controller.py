@@ -1,0 +1,251 @@
+"""The damper controller: active force -> coil current (section 4.3, Fig 12).
+
+Per control period ``k``, for each of the two dampers:
+
+1. piston velocity ``v_k``: from the accelerometers (:mod:`.velocity_estimator`, the
+   paper's sensor set) or, if configured, measured (passed in by the caller);
+2. a model of the damper (modified Bouc-Wen, eqs 19-23, the same arithmetic as the
+   virtual damper) driven by ``v`` and by the currents this controller sent gives the
+   present ``z_k``: the damper's state is not measured, so it is *observed open loop*
+   (or, for an ideal-inverse study, copied from the simulated actuator);
+3. force limiter, eq (38): ``F_min, F_max`` = the model's force at I_min and I_max, the
+   active force clipped to them is the desired force ``F_d,k``;
+4. inverse model: ANFIS (section 3.2, inputs ``v_k, v_k-1, v_k-2, F_d,k, F_d,k-1``) or
+   the exact algebraic inverse of eqs (19)-(23) at the model state;
+5. current clipped to ``[I_min, I_max]``; it also drives the damper model.
+
+Bad input, documented safe output: a non-finite accelerometer sample, active force or
+measured velocity makes the period's current ``I_min`` (0 A, the MR damper's minimum
+damping) and its desired force the 0 A force; non-finite accelerometer values are
+read as 0 by the velocity estimator (:attr:`bad_input_count` counts such periods).
+Finite but absurd inputs are bounded (accelerations +-200 m/s^2, velocity +-5 m/s,
+active force clipped by eq 38, ANFIS inputs clipped to the training range), so the
+current leaving :meth:`step` is always finite and inside ``[I_min, I_max]``.
+
+Both classes implement ``railmr_plant.interfaces.DamperController``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from railmr_msgs_py.errors import RailmrUserError
+from railmr_msgs_py.params import dataclass_from_section, load_params_file, section
+from railmr_plant.interfaces import DamperCommand
+
+from .anfis import AnfisModel, AnfisScalar, load_anfis
+from .anfis_data import anfis_params_from_mapping
+from .bouc_wen import (MM, BoucWenParams, BoucWenState, MRDamperPair, _advance_mm, _Coefs,
+                       _current_for_force_mm, _force_mm, damper_params_from_mapping)
+from .velocity_estimator import (VelocityEstimator, VelocityEstimatorParams,
+                                 velocity_estimator_params_from_mapping)
+
+#: Largest velocity (m/s) the damper model inside the controller is driven with.
+MODEL_VELOCITY_LIMIT_M_S = 5.0
+
+
+@dataclass(frozen=True)
+class DamperControllerParams:
+    """The ``damper_controller`` section.
+
+    ``inverse``: ``anfis`` (the paper) or ``exact`` (algebraic inverse of eqs 19-23, the
+    ``hinf-ideal-inverse`` controller). ``velocity_source``: ``estimate`` (integrated
+    accelerometers, the paper) or ``measured`` (``step(..., piston_velocity_m_s=v)``).
+    ``state_source``: ``model`` (open-loop damper model inside the controller) or
+    ``actuator`` (copy z from the simulated :class:`MRDamperPair`, ideal study only).
+    ``limiter``: apply eq (38) (false: the active force goes to the inverse model as is).
+    """
+
+    inverse: Literal["anfis", "exact"] = "anfis"
+    velocity_source: Literal["estimate", "measured"] = "estimate"
+    state_source: Literal["model", "actuator"] = "model"
+    limiter: bool = True
+
+
+def damper_controller_params_from_mapping(params) -> DamperControllerParams:
+    if "damper_controller" not in params:
+        return DamperControllerParams()
+    return dataclass_from_section(DamperControllerParams, section(params, "damper_controller"),
+                                  "damper_controller")
+
+
+class _DamperModel:
+    """Open-loop Bouc-Wen model of both dampers: same arithmetic as :class:`MRDamperPair`."""
+
+    def __init__(self, p: BoucWenParams, dt: float):
+        self.p, self.dt, self.k = p, dt, _Coefs(p)
+        tau = p.driver_time_constant_s
+        self.lag = math.exp(-dt / tau) if tau > 0 else 0.0
+        self.reset()
+
+    def reset(self):
+        self.z = [0.0, 0.0]
+        self.y = [0.0, 0.0]
+        self.v = [0.0, 0.0]
+        self.i = [self.p.current_min_a] * 2
+        self.started = False
+
+    def sync_from(self, act: MRDamperPair):
+        self.z, self.y, self.v, self.i = list(act._z), list(act._y), list(act._v), list(act._i)
+        self.started = act._started
+
+    def advance_to(self, j: int, v_mm: float) -> None:
+        if self.started:
+            self.z[j], self.y[j] = _advance_mm(self.k, self.z[j], self.y[j], self.v[j], v_mm, self.i[j], self.dt)
+        self.v[j] = v_mm
+
+    def effective_current(self, j: int, command: float) -> float:
+        return self.lag * self.i[j] + (1.0 - self.lag) * command if self.lag else command
+
+
+class _BaseDamperController:
+    """Shared pipeline; subclasses provide :meth:`_inverse`."""
+
+    def __init__(self, damper: BoucWenParams, dt: float, config: DamperControllerParams | None = None,
+                 estimator: VelocityEstimatorParams | None = None, actuator: MRDamperPair | None = None):
+        self.damper = damper
+        self.dt = float(dt)
+        self.config = config or DamperControllerParams()
+        if self.config.state_source == "actuator" and actuator is None:
+            raise RailmrUserError("damper_controller.state_source = actuator needs the actuator object")
+        self.actuator = actuator
+        self.estimator = VelocityEstimator(estimator or VelocityEstimatorParams(), self.dt)
+        self.model = _DamperModel(damper, self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.estimator.reset()
+        self.model.reset()
+        self._v_hist = [[0.0, 0.0], [0.0, 0.0]]   # per damper: v_{k-1}, v_{k-2} (m/s)
+        self._f_prev = [0.0, 0.0]                 # per damper: F_d,k-1 (N)
+        self.bad_input_count = 0
+        self.force_bounds_n = np.zeros((2, 2))    # last (F_min, F_max) per damper
+        self.model_force_n = np.zeros(2)          # model force with the chosen current
+
+    def step(self, accelerometers, active_force_n, *, piston_velocity_m_s=None) -> DamperCommand:
+        """(4,) m/s^2 accelerometers, (2,) N active force -> :class:`DamperCommand`."""
+        p, cfg = self.damper, self.config
+        i_lo, i_hi = p.current_min_a, p.current_max_a
+        acc = np.asarray(accelerometers, dtype=float).reshape(-1)
+        fa = np.asarray(active_force_n, dtype=float).reshape(-1)
+        if acc.size != 4 or fa.size != 2:
+            raise ValueError(f"damper controller: expected 4 accelerometers and 2 active forces, "
+                             f"got {acc.size} and {fa.size}")
+        bad = not (np.all(np.isfinite(acc)) and np.all(np.isfinite(fa)))
+        v_est = self.estimator.step(acc)
+        if cfg.velocity_source == "measured":
+            if piston_velocity_m_s is None:
+                raise RailmrUserError("damper_controller.velocity_source = measured: pass piston_velocity_m_s")
+            vm = np.asarray(piston_velocity_m_s, dtype=float).reshape(-1)
+            bad = bad or not np.all(np.isfinite(vm))
+            v_use = [float(x) if math.isfinite(x) else 0.0 for x in vm[:2]]
+        else:
+            v_use = v_est.tolist()
+        if bad:
+            self.bad_input_count += 1
+        if cfg.state_source == "actuator":
+            self.model.sync_from(self.actuator)
+        vl = MODEL_VELOCITY_LIMIT_M_S
+        k = self.model.k
+        currents, desired = [0.0, 0.0], [0.0, 0.0]
+        for j in range(2):
+            v = min(max(v_use[j], -vl), vl)
+            v_mm = v * MM
+            self.model.advance_to(j, v_mm)
+            z = self.model.z[j]
+            f_lo, f_hi = _force_mm(k, z, v_mm, i_lo), _force_mm(k, z, v_mm, i_hi)
+            lo, hi = (f_lo, f_hi) if f_lo <= f_hi else (f_hi, f_lo)
+            self.force_bounds_n[j] = lo, hi
+            if bad:
+                fd, cur = f_lo, i_lo
+            else:
+                a = float(fa[j])
+                fd = (hi if a >= hi else (lo if a <= lo else a)) if cfg.limiter else a
+                cur = self._inverse(j, z, v, fd)
+                cur = i_lo if not cur == cur else (i_lo if cur < i_lo else (i_hi if cur > i_hi else cur))
+            currents[j], desired[j] = cur, fd
+            i_eff = self.model.effective_current(j, cur)
+            self.model.i[j] = i_eff
+            self.model_force_n[j] = _force_mm(k, z, v_mm, i_eff)
+            self._v_hist[j] = [v, self._v_hist[j][0]]
+            self._f_prev[j] = fd
+        self.model.started = True
+        return DamperCommand(current_a=np.array(currents), desired_force_n=np.array(desired),
+                             velocity_estimate_m_s=v_est)
+
+    @property
+    def needs_measured_velocity(self) -> bool:
+        """True when :meth:`step` must be given ``piston_velocity_m_s`` (velocity_source = measured)."""
+        return self.config.velocity_source == "measured"
+
+    @property
+    def model_states(self) -> tuple[BoucWenState, ...]:
+        """The controller's estimate of each damper's (z, y), SI."""
+        return tuple(BoucWenState(z / MM, y / MM) for z, y in zip(self.model.z, self.model.y))
+
+    def _inverse(self, j: int, z_mm: float, v: float, fd: float) -> float:  # pragma: no cover
+        raise NotImplementedError
+
+
+class AnfisDamperController(_BaseDamperController):
+    """Section 4.3 as in the paper: limiter (eq 38) + ANFIS inverse model (section 3.2)."""
+
+    def __init__(self, damper: BoucWenParams, dt: float, model: AnfisModel | None = None, **kw):
+        super().__init__(damper, dt, **kw)
+        self.anfis = model if model is not None else load_anfis()
+        self._eval = AnfisScalar(self.anfis)
+        rate = self.anfis.metadata.get("data_rate_hz")
+        self.rate_mismatch = bool(rate) and abs(float(rate) * self.dt - 1.0) > 1e-9
+
+    def _inverse(self, j: int, z_mm: float, v: float, fd: float) -> float:
+        h = self._v_hist[j]
+        return self._eval((v, h[0], h[1], fd, self._f_prev[j]))
+
+
+class ExactInverseDamperController(_BaseDamperController):
+    """Limiter (eq 38) + the exact algebraic inverse of eqs (19)-(23) at the model state.
+
+    With ``velocity_source = measured`` and ``state_source = actuator`` (and no
+    actuation delay) the virtual damper then produces the desired force exactly: the
+    ideal damper controller of a ``hinf-ideal-inverse`` study.
+    """
+
+    def _inverse(self, j: int, z_mm: float, v: float, fd: float) -> float:
+        p = self.damper
+        return _current_for_force_mm(self.model.k, p.current_min_a, p.current_max_a, z_mm, v * MM, fd)
+
+
+def make_damper_controller(params=None, *, dt: float | None = None, actuator: MRDamperPair | None = None,
+                           overrides: dict | None = None):
+    """Build the damper controller the parameter file asks for.
+
+    ``params``: a loaded ``ros__parameters`` mapping or a file path (None: the shipped
+    file). ``overrides`` replaces keys of the ``damper_controller`` section (e.g.
+    ``{"inverse": "exact", "velocity_source": "measured", "state_source": "actuator"}``).
+    """
+    if params is None or not isinstance(params, dict):
+        params = load_params_file(params)
+    damper = damper_params_from_mapping(params)
+    if dt is None:
+        dt = float(section(params, "simulation")["control_period_s"])
+    sec = dict(params.get("damper_controller", {}))
+    sec.update(overrides or {})
+    cfg = dataclass_from_section(DamperControllerParams, sec, "damper_controller")
+    est = velocity_estimator_params_from_mapping(params)
+    if cfg.inverse == "exact":
+        return ExactInverseDamperController(damper, dt, config=cfg, estimator=est, actuator=actuator)
+    an = anfis_params_from_mapping(params)
+    model = load_anfis(an.model_file or None)
+    return AnfisDamperController(damper, dt, model=model, config=cfg, estimator=est, actuator=actuator)
+
+
+def make_damper_pair(params=None, *, dt: float | None = None) -> MRDamperPair:
+    """The virtual MR dampers (Actuator) from a parameter mapping or file."""
+    if params is None or not isinstance(params, dict):
+        params = load_params_file(params)
+    if dt is None:
+        dt = float(section(params, "simulation")["control_period_s"])
+    return MRDamperPair(damper_params_from_mapping(params), dt)

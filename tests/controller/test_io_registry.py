@@ -1,0 +1,64 @@
+"""Save/load round trip, the registry of controllers, baselines, a closed-loop smoke run."""
+import numpy as np
+import pytest
+
+from railmr_controller.io import load_design, save_design
+from railmr_controller.registry import (CONTROLLERS, UnknownControllerError, build_actuator,
+                                        build_system_controller, spec)
+
+
+def test_save_load_round_trip(design, tmp_path):
+    path = save_design(design, tmp_path / "k.npz")
+    back = load_design(path)
+    assert back.alpha == design.alpha and back.beta == design.beta and back.dt == design.dt
+    assert back.parameters["controller"]["alpha"] == design.alpha
+    assert back.parameters["vehicle"]["m_c"] == 32000.0
+    assert back.report["yaw"]["gamma"] == design.report["yaw"]["gamma"]
+    for loop in ("yaw", "lateral"):
+        for m in "ABCD":
+            assert np.array_equal(getattr(back.discrete[loop], m), getattr(design.discrete[loop], m))
+    a = np.random.default_rng(1).normal(size=(50, 4))
+    c1, c2 = design.system_controller(), back.system_controller()
+    assert np.allclose([c1.step(x) for x in a], [c2.step(x) for x in a], rtol=0, atol=0)
+
+
+def test_load_missing_file_is_a_user_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_design(tmp_path / "nope.npz")
+
+
+def test_registry_names_and_needs():
+    for name in ("passive", "hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-delay"):
+        assert name in CONTROLLERS
+    assert build_system_controller("passive") is None
+    assert not spec("passive").semi_active and spec("hinf").semi_active
+    assert spec("hinf-ideal-inverse").damper_side == "limiter+exact-inverse"
+    assert build_actuator("active-hinf") is not None and build_actuator("hinf") is None
+    with pytest.raises(UnknownControllerError, match="known:"):
+        spec("lqr")
+
+
+def test_skyhook_sign_and_drift_free(mapping):
+    sky = build_system_controller("skyhook", mapping)
+    for _ in range(200):
+        F = sky.step(np.array([0.1, 0.1, 0, 0]))
+    assert F[0] > 0 and F[1] > 0                      # F = c v, v > 0
+    sky.reset()
+    for _ in range(60000):                           # 60 s of a constant bias: no drift
+        F = sky.step(np.array([0.05, 0.05, 0, 0]))
+    assert np.all(np.abs(F) < 1.0)
+
+
+def test_active_hinf_closed_loop_reduces_car_body_rms(mapping, plant_params, design):
+    """Sanity check on the 17-DOF plant (ideal actuator, no delay): lateral RMS well below passive."""
+    from railmr_bringup.engine import Chain, run
+    from railmr_controller.actuators import IdealActuator
+    import dataclasses
+    pp = dataclasses.replace(plant_params, simulation=dataclasses.replace(plant_params.simulation,
+                                                                           duration_s=3.0))
+    passive = run(pp, Chain("passive"), 1)
+    act = run(pp, Chain("active-hinf", design.system_controller(), None, IdealActuator()), 1)
+    rms = lambda r: np.sqrt(np.mean(r.accelerations[:, :3] ** 2, axis=0))
+    ratio = rms(act) / rms(passive)
+    assert ratio[0] < 0.5 and ratio[2] < 0.6
+    assert np.all(np.isfinite(act.damper_force_n))
