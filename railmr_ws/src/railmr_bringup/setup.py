@@ -19,6 +19,8 @@ setup(
     install_requires=['mcap', 'matplotlib', 'tqdm'],
     zip_safe=True,
     entry_points={
-        "console_scripts": ['railmr = railmr_bringup.cli:main'],
+        "console_scripts": ['railmr = railmr_bringup.cli:main',
+                            'railmr_graph_composed = railmr_bringup.launcher:composed_main',
+                            'railmr_recorder = railmr_bringup.recorder_node:main'],
     },
 )

@@ -19,6 +19,6 @@ setup(
     install_requires=['numpy', 'scipy', 'control', 'slycot'],
     zip_safe=True,
     entry_points={
-        "console_scripts": [],
+        "console_scripts": ['railmr_system_controller = railmr_controller.controller_node:main'],
     },
 )

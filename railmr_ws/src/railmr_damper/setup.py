@@ -19,6 +19,6 @@ setup(
     install_requires=['numpy', 'scipy'],
     zip_safe=True,
     entry_points={
-        "console_scripts": [],
+        "console_scripts": ['railmr_damper_controller = railmr_damper.damper_controller_node:main', 'railmr_mr_damper = railmr_damper.mr_damper_node:main'],
     },
 )

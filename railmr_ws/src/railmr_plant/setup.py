@@ -19,6 +19,6 @@ setup(
     install_requires=['numpy', 'scipy', 'pyyaml'],
     zip_safe=True,
     entry_points={
-        "console_scripts": [],
+        "console_scripts": ['railmr_plant_node = railmr_plant.plant_node:main', 'railmr_sensor_delay = railmr_plant.delay_node:main'],
     },
 )

@@ -1,0 +1,147 @@
+"""``railmr launch``: run the ROS 2 node graph (every node its own process).
+
+Registered by :mod:`railmr_bringup.cli` through :func:`register`. Other graph commands
+(replay, report) live in their own modules with their own ``register``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "launch", help="run the ROS 2 node graph (lock-step or real time, or a subset for HIL)",
+        description="Start every node of the graph as its own process, wait until the graph is connected, "
+                    "run, and stop everything cleanly (Ctrl-C, end of run, or a node dying: exit status 1 "
+                    "naming the node). DDS stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless "
+                    "set).")
+    p.add_argument("--params", metavar="FILE", help="ROS 2 params file (default: the shipped railmr.yaml)")
+    p.add_argument("--controller", metavar="NAME", help="control chain (railmr_bringup.chains; default: %(default)s)",
+                   default=None)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: the plant owns /clock and waits for the forces of each period "
+                        "(deterministic); realtime: 1 kHz wall clock, late inputs held and counted")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated seconds (overrides simulation.duration_s); without a plant node: "
+                        "wall seconds to run after the graph is connected")
+    p.add_argument("--seed", type=int, metavar="N", help="track seed (overrides simulation.seed)")
+    p.add_argument("--json", metavar="FILE", help="write the run's result JSON (as `railmr sim`), computed "
+                                                  "from what the plant published")
+    p.add_argument("--npz", metavar="FILE", help="also keep the plant's published time series (.npz)")
+    p.add_argument("--nodes", metavar="LIST",
+                   help="comma-separated subset to start, e.g. sensor_delay,system_controller,"
+                        "damper_controller for hardware in the loop (default: what the chain needs)")
+    p.add_argument("--compose", action="store_true",
+                   help="run all nodes in one process (ROS composition, one EventsExecutor): faster")
+    p.add_argument("--record", metavar="DIR", help="also start the MCAP recorder (railmr_recorder) into DIR")
+    p.add_argument("--ready-timeout", type=float, default=30.0, metavar="S",
+                   help="give up if the graph is not connected after S seconds (default %(default)s)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="realtime mode: SCHED_FIFO priority of the plant loop (0 = off; needs root)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE",
+                   help="extra ROS parameter for every node (repeatable)")
+    p.add_argument("--quiet-nodes", action="store_true", help="discard the nodes' stdout")
+    p.set_defaults(func=cmd_launch)
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    from .launcher import LaunchConfig, Launcher, load_graph_result
+    cfg = LaunchConfig(params_file=args.params, controller=args.controller, mode=args.mode,
+                       duration_s=args.duration, seed=args.seed,
+                       nodes=[n.strip() for n in args.nodes.split(",") if n.strip()] if args.nodes else None,
+                       compose=args.compose, record_dir=args.record, ready_timeout_s=args.ready_timeout,
+                       realtime_priority=args.rt_priority, extra_params=list(args.set),
+                       quiet_nodes=args.quiet_nodes)
+    launcher = Launcher(cfg)
+    try:
+        out = launcher.run()
+        plant_diag = out.diagnostics.get("plant", {})
+        msg = out.message
+        if "steps_per_s" in plant_diag:
+            msg += f" ({plant_diag.get('steps')} periods, {float(plant_diag['steps_per_s']):.0f} steps/s"
+            if "deadline_miss_fraction" in plant_diag:
+                msg += f", deadline misses {100 * float(plant_diag['deadline_miss_fraction']):.3f} %"
+            msg += ")"
+        print(f"railmr launch: {msg}", file=sys.stderr, flush=True)
+        if out.finished and out.result_file and (args.json or args.npz):
+            result, meta = load_graph_result(out.result_file)
+            if args.npz:
+                import shutil
+                shutil.copyfile(out.result_file, args.npz)
+            if args.json:
+                doc = result_json(result, launcher.mapping, cfg.mode)
+                doc["graph"] = {"mode": cfg.mode, "compose": cfg.compose, "connect_s": out.connect_s,
+                                "wall_s": out.wall_s, "plant": meta.get("status", {})}
+                with open(args.json, "w") as fh:
+                    json.dump(doc, fh, indent=2, default=_jsonable)
+                print(f"railmr launch: wrote {args.json}", file=sys.stderr)
+        return out.code
+    finally:
+        launcher.cleanup()
+
+
+def result_json(result, mapping: dict, mode: str) -> dict:
+    """The `railmr sim` result document (same keys, :mod:`railmr_bringup.results` metrics) of a graph run.
+
+    ``rms`` / ``p2p`` come from what the plant published; for a controlled chain the passive
+    baseline (``passive``, ``reduction_pct``) is the in-process engine on the same seed, as
+    `railmr sim` does. Falls back to :func:`summary_dict` if the results module is missing.
+    """
+    try:
+        from .results import metrics, reduction_pct
+    except ImportError:
+        return summary_dict(result)
+    from railmr_plant.parameters import plant_params_from_mapping
+    pp = plant_params_from_mapping(mapping)
+    doc = {"controller": result.controller, "method": f"ros_graph_{mode}", "speed_kmh": pp.simulation.speed_kmh,
+           "duration_s": pp.simulation.duration_s, "control_period_s": pp.simulation.control_period_s,
+           "seed": int(result.seed), "n_samples": int(result.accelerations.shape[0]),
+           "track": {"constants": pp.track.constants, "psd_convention": pp.track.psd_convention}}
+    m = metrics(result.accelerations)
+    if result.controller != "passive":
+        from .chains import build_chain
+        from .engine import run
+        base = metrics(run(pp, build_chain("passive", mapping, result.seed), seed=result.seed).accelerations)
+        m["reduction_pct"] = {"rms": reduction_pct(m["rms"], base["rms"]), "p2p": reduction_pct(m["p2p"], base["p2p"])}
+        m["passive"] = base
+    doc.update(m)
+    doc["damper_force_n_rms"] = _rms(result.damper_force_n).tolist()
+    return doc
+
+
+def _rms(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(a), axis=0))
+
+
+def summary_dict(result) -> dict:
+    """RMS and peak-to-peak of every DOF's acceleration (Tables 3-4), accelerometers, forces."""
+    from railmr_plant.vehicle import ACCELEROMETER_NAMES, DOF_ACCEL_UNITS, DOF_NAMES
+
+    def stats(a):
+        return {"rms": _rms(a).tolist(), "peak_to_peak": (a.max(axis=0) - a.min(axis=0)).tolist()}
+    acc = result.accelerations
+    doc = {
+        "controller": result.controller, "seed": int(result.seed), "dt": float(result.dt),
+        "n_samples": int(acc.shape[0]), "duration_s": float(acc.shape[0] * result.dt),
+        "accelerations": {n: {"rms": float(r), "peak_to_peak": float(pp), "unit": u}
+                          for n, r, pp, u in zip(DOF_NAMES, _rms(acc), acc.max(0) - acc.min(0), DOF_ACCEL_UNITS)},
+        "accelerometers": dict(zip(ACCELEROMETER_NAMES, _rms(result.accelerometers).tolist())),
+        "damper_force_n": stats(result.damper_force_n),
+    }
+    for key in ("active_force_n", "desired_force_n", "current_a"):
+        a = getattr(result, key)
+        doc[key] = None if np.isnan(a).all() else stats(a)
+    return doc
+
+
+def _jsonable(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

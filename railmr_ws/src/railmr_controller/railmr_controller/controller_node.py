@@ -1,0 +1,58 @@
+"""The system-controller node: the four (delayed) accelerometers -> active damper forces.
+
+Takes ``chain.system_controller`` from :func:`railmr_bringup.chains.build_chain` (the
+H-infinity controller, or any controller of the registry, by ``graph.controller``); it holds
+no control law of its own. The four accelerometers of one sample (same stamp) are
+collected, the controller is stepped once, and the active forces go out with that stamp.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from railmr_msgs_py import topics as T
+from railmr_msgs_py.convert import JointStateEncoder, decode_imu
+from railmr_msgs_py.node_runtime import GraphNode, StampCollector, main as run_main
+
+
+class SystemControllerNode(GraphNode):
+    role = T.SYSTEM_CONTROLLER
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.controller = self.build_chain().system_controller
+        if self.controller is not None:
+            self.controller.reset()
+        qos = T.qos(T.DATA)
+        self.pub = self.require_output(self.create_publisher(T.ACTIVE_FORCE.msg, T.ACTIVE_FORCE.name, qos),
+                                       T.ACTIVE_FORCE)
+        self.writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("effort",))
+        self.collector = StampCollector(4)
+        for i, t in enumerate(T.ACCEL_DELAYED_TOPICS):
+            self.require_input(self.create_subscription(t.msg, t.name, self._make_cb(i), qos, raw=True))
+        self.counters.update(steps=0)
+
+    def _make_cb(self, i: int):
+        def cb(data: bytes):
+            ns, y = decode_imu(data)
+            vals = self.collector.put(ns, i, y)
+            if vals is not None:
+                self._step(ns, np.array(vals))
+        return cb
+
+    def _step(self, ns: int, acc: np.ndarray) -> None:
+        fa = self.controller.step(acc) if self.controller is not None else np.zeros(2)
+        self.pub.publish(self.writer.encode(ns, fa))
+        self.count("steps")
+
+    def status(self) -> dict:
+        return {**super().status(), "incomplete_samples_dropped": self.collector.dropped}
+
+
+def main(argv=None) -> int:
+    return run_main([SystemControllerNode], argv, name="railmr_system_controller")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

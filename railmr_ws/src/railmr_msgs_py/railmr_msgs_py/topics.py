@@ -1,0 +1,151 @@
+"""The railmr interface contract: topic names, message types, QoS, frame ids and units.
+
+This is the one place that says what flows between the nodes of the graph (and between
+the graph and a real test bench); docs/ros_graph.md renders it as a table
+(:func:`markdown_table`). Only common_interfaces message types are used.
+
+Time: every message carries the time of the *sample* it belongs to (the plant's sample
+``t_k`` in lock-step, or the wall-clock sample time in real-time/HIL mode) in its header
+stamp; the coil-current command (a ``Float64MultiArray``, which has no header) carries
+it in its layout (see :mod:`railmr_msgs_py.convert`). Outputs are stamped with the stamp
+of the inputs they were computed from, so one control period is one stamp all the way
+round the loop.
+
+Imports of rclpy / message packages happen lazily (:func:`msg_type`, :func:`qos`), so
+``import railmr_msgs_py.topics`` costs nothing and is usable without ROS.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+#: The four accelerometers of Fig. 23, in the order of the cores' (4,) arrays.
+ACCELEROMETERS = ("carbody_front", "carbody_rear", "bogie_front", "bogie_rear")
+#: The two secondary lateral (MR) dampers, in the order of the cores' (2,) arrays.
+DAMPERS = ("damper_front", "damper_rear")
+
+#: Node roles of the graph (each its own console entry point and process).
+PLANT, SENSOR_DELAY, SYSTEM_CONTROLLER, DAMPER_CONTROLLER, MR_DAMPER = (
+    "plant", "sensor_delay", "system_controller", "damper_controller", "mr_damper")
+ROLES = (PLANT, SENSOR_DELAY, SYSTEM_CONTROLLER, DAMPER_CONTROLLER, MR_DAMPER)
+#: Optional extra nodes the launcher can start (issue 6: MCAP recorder).
+RECORDER = "recorder"
+
+#: QoS profile names (see :func:`qos`).
+DATA = "data"        # reliable, volatile, keep-last 100: the control loop (lock-step needs reliable)
+LATCHED = "latched"  # reliable, transient-local, keep-last 1: the readiness handshake
+CLOCK = "clock"      # reliable, volatile, keep-last 100 (/clock must not drop a step in lock-step)
+DIAG = "diag"        # reliable, volatile, keep-last 10
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str            # "pkg/msg/Type"
+    qos: str             # one of DATA, LATCHED, CLOCK, DIAG
+    publishers: tuple    # node roles (or "bench" / "any")
+    consumers: tuple     # node roles that need it for the control loop
+    frame_id: str
+    units: str
+    doc: str
+
+    @property
+    def msg(self):
+        return msg_type(self.type)
+
+
+def _accel(name: str, delayed: bool) -> Topic:
+    if delayed:
+        return Topic(f"/railmr/accel_delayed/{name}", "sensor_msgs/msg/Imu", DATA, (SENSOR_DELAY,),
+                     (SYSTEM_CONTROLLER, DAMPER_CONTROLLER), f"{name}_accel",
+                     "linear_acceleration.y: m/s^2",
+                     f"{name} accelerometer as the controllers see it (sensing delay applied; "
+                     "stamp = the period it is seen in)")
+    return Topic(f"/railmr/accel/{name}", "sensor_msgs/msg/Imu", DATA, (PLANT, "bench"),
+                 (SENSOR_DELAY,), f"{name}_accel", "linear_acceleration.y: m/s^2",
+                 f"{name} lateral accelerometer (Fig. 23); orientation and angular velocity unknown "
+                 "(covariance[0] = -1)")
+
+
+ACCEL_TOPICS = tuple(_accel(n, False) for n in ACCELEROMETERS)
+ACCEL_DELAYED_TOPICS = tuple(_accel(n, True) for n in ACCELEROMETERS)
+
+PISTON = Topic("/railmr/damper/piston", "sensor_msgs/msg/JointState", DATA, (PLANT, "bench"), (MR_DAMPER,),
+               "secondary_suspension", "position: m, velocity: m/s",
+               "piston displacement / velocity of each damper (car-body side minus bogie side), "
+               "name = damper_front, damper_rear")
+ACTIVE_FORCE = Topic("/railmr/control/active_force", "sensor_msgs/msg/JointState", DATA,
+                     (SYSTEM_CONTROLLER,), (DAMPER_CONTROLLER,), "secondary_suspension", "effort: N",
+                     "active control force per damper from the system controller (damper sign convention)")
+DESIRED_FORCE = Topic("/railmr/control/desired_force", "sensor_msgs/msg/JointState", DATA,
+                      (DAMPER_CONTROLLER,), (), "secondary_suspension", "effort: N, velocity: m/s",
+                      "monitoring: force after the limiter (eq 38) and the piston-velocity estimate")
+CURRENT_COMMAND = Topic("/railmr/damper_current_controller/commands", "std_msgs/msg/Float64MultiArray",
+                        DATA, (DAMPER_CONTROLLER,), (MR_DAMPER, "bench"), "", "A",
+                        "coil-current command per damper (ros2_control forward-command style: "
+                        "data = [I_front, I_rear]); sample stamp in layout.dim[1].label")
+DAMPER_FORCE = Topic("/railmr/damper/force", "sensor_msgs/msg/JointState", DATA, (MR_DAMPER,), (PLANT,),
+                     "secondary_suspension", "effort: N",
+                     "damper force per damper, positive when resisting a positive piston velocity")
+PLANT_STATE = Topic("/railmr/plant/state", "trajectory_msgs/msg/JointTrajectory", DATA, (PLANT,), (),
+                    "vehicle", "positions: m | rad, velocities: m/s | rad/s, accelerations: m/s^2 | rad/s^2",
+                    "ground truth of the 17 DOF (one point, joint_names = the paper's q)")
+CLOCK_TOPIC = Topic("/clock", "rosgraph_msgs/msg/Clock", CLOCK, (PLANT,), (), "", "s",
+                    "sim time (lock-step only): t = (k + warm-up periods) dt, exact integer nanoseconds")
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAG, ("any",), (), "", "",
+                    "per-node status: counts of late / missing / held inputs, loop-timing statistics")
+READY = Topic("/railmr/ready", "std_msgs/msg/String", LATCHED, ("any",), (), "", "",
+              "readiness handshake: each node publishes its role once all its topics are matched")
+
+#: Every topic of the contract, in table order.
+ALL_TOPICS = (*ACCEL_TOPICS, *ACCEL_DELAYED_TOPICS, PISTON, ACTIVE_FORCE, DESIRED_FORCE, CURRENT_COMMAND,
+              DAMPER_FORCE, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
+
+#: Stamp layout of the current command: dim[0] = the dampers, dim[1] (size 1) labels the stamp.
+CURRENT_DIM_LABEL = "damper"
+STAMP_LABEL_PREFIX = "stamp_ns="
+
+
+def msg_type(type_name: str):
+    """``"sensor_msgs/msg/Imu"`` -> the message class."""
+    pkg, _, cls = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), cls)
+
+
+def qos(profile: str):
+    """The rclpy QoSProfile of a profile name."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    depth = {DATA: 100, LATCHED: 1, CLOCK: 100, DIAG: 10}[profile]
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if profile == LATCHED else DurabilityPolicy.VOLATILE)
+
+
+def ready_sub_qos():
+    """Subscriber side of ``/railmr/ready``: transient-local, deep enough for one sample per node."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=32, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def expected_subscribers(topic: Topic, running_roles) -> int:
+    """How many matched subscriptions a publisher of ``topic`` waits for before it is ready.
+
+    The consumers among the running roles; a control-loop topic none of whose consumers
+    runs here (hardware in the loop) waits for one outside consumer (the bench).
+    """
+    running = set(running_roles)
+    own = [r for r in topic.consumers if r in running]
+    if own:
+        return len(own)
+    return 1 if topic.consumers else 0
+
+
+def markdown_table() -> str:
+    """The contract as a markdown table (docs/ros_graph.md)."""
+    rows = ["| topic | type | QoS | publisher | consumers | frame_id | units | meaning |",
+            "|---|---|---|---|---|---|---|---|"]
+    for t in ALL_TOPICS:
+        rows.append(f"| `{t.name}` | `{t.type.replace('/msg/', '/')}` | {t.qos} | {', '.join(t.publishers)} | "
+                    f"{', '.join(t.consumers) or '-'} | {t.frame_id or '-'} | {t.units or '-'} | {t.doc} |")
+    return "\n".join(rows)

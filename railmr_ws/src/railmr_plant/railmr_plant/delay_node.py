@@ -1,0 +1,55 @@
+"""The sensing-delay relay: the four accelerometer topics, delayed in their stamps' time base.
+
+For each accelerometer it keeps a :class:`~railmr_msgs_py.node_runtime.StampDelay` of
+``chain.sensing_delay_steps`` periods: on the sample stamped ``t`` it publishes, stamped
+``t``, the value of the newest sample stamped ``<= t - delay`` (zeros before there is one).
+On the lock-step grid that is exactly the engine's zero-primed FIFO: at step ``k`` the
+controllers see the accelerometers of ``k - d``. Works in sim time (lock-step) and wall
+time (real time / hardware in the loop) alike, since only stamps are compared; nothing
+sleeps. The delay lives on the topics ``/railmr/accel_delayed/*``.
+"""
+from __future__ import annotations
+
+import sys
+
+from railmr_msgs_py import topics as T
+from railmr_msgs_py.convert import ImuEncoder, decode_imu, period_ns
+from railmr_msgs_py.node_runtime import GraphNode, StampDelay, main as run_main
+from railmr_msgs_py.params import section
+
+
+class SensorDelayNode(GraphNode):
+    role = T.SENSOR_DELAY
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        chain = self.build_chain()
+        dt_ns = period_ns(float(section(self.params_mapping(), "simulation")["control_period_s"]))
+        self.delay_steps = int(chain.sensing_delay_steps)
+        self.delays = [StampDelay(self.delay_steps * dt_ns, dt_ns // 2) for _ in T.ACCELEROMETERS]
+        qos = T.qos(T.DATA)
+        self.pubs = [self.require_output(self.create_publisher(t.msg, t.name, qos), t) for t in T.ACCEL_DELAYED_TOPICS]
+        self.writers = [ImuEncoder(t.frame_id) for t in T.ACCEL_DELAYED_TOPICS]
+        for i, t in enumerate(T.ACCEL_TOPICS):
+            self.require_input(self.create_subscription(t.msg, t.name, self._make_cb(i), qos, raw=True))
+        self.counters.update(relayed=0)
+        self.get_logger().info(f"sensing delay {self.delay_steps} periods ({self.delay_steps * dt_ns * 1e-6:g} ms)")
+
+    def _make_cb(self, i: int):
+        delay, pub, w = self.delays[i], self.pubs[i], self.writers[i]
+
+        def cb(data: bytes):
+            ns, y = decode_imu(data)
+            v = delay.push(ns, y)
+            pub.publish(w.encode(ns, 0.0 if v is None else v))
+            if i == 0:
+                self.count("relayed")
+        return cb
+
+
+def main(argv=None) -> int:
+    return run_main([SensorDelayNode], argv, name="railmr_sensor_delay")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,257 @@
+"""The plant node: vehicle + track (:class:`railmr_plant.plant.Plant`) on topics.
+
+Publishes, per period, the four accelerometers, the piston motion, the 17-DOF ground
+truth and (lock-step) ``/clock``; applies the damper forces it receives.
+
+* lock-step (``graph.mode: lockstep``): the plant owns the clock. It publishes sample
+  ``j`` (stamp ``j dt``), waits for the damper forces stamped ``j``, steps, publishes
+  ``j + 1``. Time starts only when the graph is connected: its own topics are matched and
+  every role of ``graph.roles`` has announced itself on ``/railmr/ready``.
+* real time (``graph.mode: realtime``): a 1 kHz wall-clock loop; the forces stamped ``j - 1``
+  must have arrived by tick ``j``, otherwise the last force is held (zero-order hold) and the
+  miss is counted. Stamps are ``t0 + j dt`` in ROS (system) time; loop-timing statistics
+  and the counts go to ``/diagnostics``.
+
+With ``graph.result_file`` set, the samples it published (t >= 0) and the forces it
+applied are written there (``.npz``) when the run ends; ``railmr launch --json`` turns
+that into the run's result JSON.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from railmr_msgs_py import topics as T
+from railmr_msgs_py.convert import (ImuEncoder, JointStateEncoder, StateWriter, decode_joint_state, joint_field,
+                                    period_ns, set_stamp)
+from railmr_msgs_py.node_runtime import GraphNode, main as run_main
+from railmr_plant.parameters import plant_params_from_mapping
+from railmr_plant.plant import Plant
+from railmr_plant.vehicle import DOF_NAMES, N_DOF
+
+
+class PlantNode(GraphNode):
+    role = T.PLANT
+    ends_run = True
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        mapping = self.params_mapping()
+        self.params = plant_params_from_mapping(mapping)
+        chain = self.build_chain()
+        self.semi_active = chain.semi_active
+        lock = self.lockstep
+        self.plant = Plant(self.params, semi_active=self.semi_active, seed=self.params.simulation.seed)
+        self.dt_ns = period_ns(self.plant.dt)
+        qos = T.qos(T.DATA)
+        roles = self.graph("roles") or [self.role]
+        self.wait_roles = set(roles) - {self.role}
+        self.seen_roles: set[str] = set()
+        self.create_subscription(String, T.READY.name, self._on_ready_msg, T.ready_sub_qos())
+        # the closed loop needs its consumers matched; a passive run has no loop to wait for
+        need = self.require_output if self.semi_active else (lambda pub, _topic: pub)
+        self.imu_pubs = [need(self.create_publisher(t.msg, t.name, qos), t) for t in T.ACCEL_TOPICS]
+        self.imu_w = [ImuEncoder(t.frame_id) for t in T.ACCEL_TOPICS]
+        self.piston_pub = need(self.create_publisher(T.PISTON.msg, T.PISTON.name, qos), T.PISTON)
+        self.piston_w = JointStateEncoder(T.PISTON.frame_id, ("position", "velocity"))
+        self.publish_state = bool(self.graph("publish_state"))
+        if self.publish_state:
+            self.state_pub = self.create_publisher(T.PLANT_STATE.msg, T.PLANT_STATE.name, qos)
+            self.state_w = StateWriter(DOF_NAMES, T.PLANT_STATE.frame_id)
+        self.clock_pub = self.create_publisher(Clock, T.CLOCK_TOPIC.name, T.qos(T.CLOCK)) if lock else None
+        self.clock_msg = Clock()
+        if self.semi_active:
+            self.require_input(self.create_subscription(T.DAMPER_FORCE.msg, T.DAMPER_FORCE.name,
+                                                        self._on_force, qos, raw=True))
+        n = self.plant.n_steps
+        self.rec = {"accelerations": np.zeros((n, N_DOF)), "accelerometers": np.zeros((n, 4)),
+                    "piston_displacement_m": np.zeros((n, 2)), "piston_velocity_m_s": np.zeros((n, 2)),
+                    "damper_force_n": np.zeros((n, 2))}
+        self.started = False
+        self.t0_ros_ns = 0
+        self.expect_ns = None          # stamp of the sample whose forces we wait for
+        self.rt_forces: dict[int, np.ndarray] = {}
+        self.held = np.zeros(2)
+        self.next_tick = None
+        self.last_tick = None
+        self.wall_start = self.wall_end = None
+        self.counters.update(steps=0, forces_missing=0, forces_late=0, ticks_late=0, resyncs=0)
+        self.get_logger().info(
+            f"{self.graph('mode')} plant, chain {self.chain_name!r}, seed {self.params.simulation.seed}, "
+            f"{n} periods of {self.plant.dt * 1e3:g} ms, waiting for {sorted(self.wait_roles) or 'nobody'}")
+
+    # ----------------------------------------------------------------- start
+    def _on_ready_msg(self, msg: String) -> None:
+        self.seen_roles.add(msg.data.split()[0])
+
+    def _maybe_start(self) -> None:
+        if self.started or not self.ready or not self.wait_roles <= self.seen_roles:
+            return
+        self.started = True
+        self.wall_start = time.perf_counter()
+        self.get_logger().info("graph connected: time starts")
+        if self.lockstep:
+            self._publish_outputs()
+        else:
+            self._set_realtime_priority()
+            lead = 2 * self.dt_ns
+            self.next_tick = time.monotonic_ns() + lead
+            self.t0_ros_ns = self.get_clock().now().nanoseconds + lead
+
+    def _set_realtime_priority(self) -> None:
+        prio = int(self.graph("realtime_priority"))
+        if prio > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                self.get_logger().info(f"SCHED_FIFO priority {prio}")
+            except (PermissionError, OSError) as exc:
+                self.get_logger().warning(f"cannot set SCHED_FIFO priority {prio}: {exc}")
+
+    # ----------------------------------------------------------------- one sample
+    def _stamp_ns(self) -> int:
+        return self.t0_ros_ns + (self.plant.k + self.plant.n_warmup) * self.dt_ns
+
+    def _publish_outputs(self) -> None:
+        p = self.plant
+        ns = self._stamp_ns()
+        out = p.outputs()
+        if self.clock_pub is not None:
+            set_stamp(self.clock_msg.clock, ns)
+            self.clock_pub.publish(self.clock_msg)
+        sens = out.accelerometers
+        for i in range(4):
+            self.imu_pubs[i].publish(self.imu_w[i].encode(ns, float(sens[i])))
+        self.piston_pub.publish(self.piston_w.encode(ns, out.piston_displacement_m, out.piston_velocity_m_s))
+        if self.publish_state:
+            nd = N_DOF
+            self.state_pub.publish(self.state_w.fill(ns, p.state[:nd], p.state[nd:], out.accelerations))
+        k = p.k
+        if k >= 0:
+            r = self.rec
+            r["accelerations"][k], r["accelerometers"][k] = out.accelerations, sens
+            r["piston_displacement_m"][k], r["piston_velocity_m_s"][k] = out.piston_displacement_m, out.piston_velocity_m_s
+        self.expect_ns = ns
+
+    def _apply(self, force: np.ndarray) -> None:
+        p = self.plant
+        if p.k >= 0:
+            self.rec["damper_force_n"][p.k] = force
+        p.step(force)
+        self.count("steps")
+        if p.finished:
+            self._finish_run()
+
+    # ----------------------------------------------------------------- lock-step
+    def _on_force(self, data: bytes) -> None:
+        decoded = decode_joint_state(data)
+        ns, force = decoded[0], joint_field(decoded, "effort")
+        if self.lockstep:
+            if ns != self.expect_ns or self.done:
+                self.count("forces_unexpected")
+                return
+            self._apply(force)
+            if not self.done:
+                self._publish_outputs()
+        else:
+            if self.expect_ns is not None and ns < self.expect_ns:
+                self.count("forces_late")       # its tick has passed: it was held instead
+                return
+            self.rt_forces[ns] = force
+
+    # ----------------------------------------------------------------- loop hooks
+    def next_wake_ns(self):
+        if self.started and not self.done:
+            if not self.semi_active and self.lockstep:
+                return 0                        # free-running passive lock-step
+            return self.next_tick
+        return None
+
+    def poll(self) -> None:
+        super().poll()
+        if self.done:
+            return
+        if not self.started:
+            self._maybe_start()
+            return
+        if self.lockstep:
+            if not self.semi_active:            # nobody to wait for: a batch of steps per poll
+                for _ in range(20):
+                    self._apply(np.zeros(2))
+                    if self.done:
+                        return
+                    self._publish_outputs()
+            return
+        now = time.monotonic_ns()
+        if now >= self.next_tick:
+            self._tick(now)
+
+    def _tick(self, now: int) -> None:
+        late = now - self.next_tick
+        self.timing("tick_lateness").add(late * 1e-9)
+        if self.last_tick is not None:
+            self.timing("period_error").add(abs((now - self.last_tick) - self.dt_ns) * 1e-9)
+        if late > self.dt_ns:
+            self.count("ticks_late")
+        self.last_tick = now
+        f = self.rt_forces.pop(self.expect_ns, None) if self.semi_active else np.zeros(2)
+        if f is None:
+            self.count("forces_missing")
+            f = self.held
+        self.held = f
+        self.rt_forces = {s: v for s, v in self.rt_forces.items() if s > self.expect_ns}
+        self._apply(f)
+        if self.done:
+            return
+        self._publish_outputs()
+        self.next_tick += self.dt_ns
+        if now - self.next_tick > 50 * self.dt_ns:   # hopelessly behind (VM stall): resynchronise
+            self.count("resyncs")
+            skipped = (now - self.next_tick) // self.dt_ns
+            self.next_tick += skipped * self.dt_ns
+
+    # ----------------------------------------------------------------- end
+    def status(self) -> dict:
+        st = super().status()
+        steps = self.counters.get("steps", 0)
+        if not self.lockstep and steps:
+            st["deadline_miss_fraction"] = self.counters["forces_missing"] / steps
+        if self.wall_start is not None:
+            wall = (self.wall_end or time.perf_counter()) - self.wall_start
+            st["wall_s"] = wall
+            st["steps_per_s"] = steps / wall if wall > 0 else 0.0
+        return st
+
+    def diagnostic_level(self) -> int:
+        st = self.status()
+        return 1 if st.get("deadline_miss_fraction", 0.0) > 0.005 else 0
+
+    def _finish_run(self) -> None:
+        self.wall_end = time.perf_counter()
+        st = self.status()
+        self.get_logger().info(
+            f"run finished: {st['steps']} periods in {st['wall_s']:.3f} s ({st['steps_per_s']:.0f} steps/s)")
+        path = self.graph("result_file")
+        if path:
+            p = self.plant
+            w0, n = p.n_warmup, p.n_steps
+            meta = {"controller": self.chain_name, "seed": p.seed, "dt": p.dt, "mode": self.graph("mode"),
+                    "status": {k: v for k, v in st.items()}}
+            tmp = path + ".tmp.npz"
+            np.savez(tmp, **self.rec, alignment_m=p.track.alignment[w0:w0 + n],
+                     cross_level_rad=p.track.cross_level[w0:w0 + n], meta=np.array(json.dumps(meta)))
+            os.replace(tmp, path)
+        self.finish(0)
+
+
+def main(argv=None) -> int:
+    return run_main([PlantNode], argv, name="railmr_plant_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""Hardware in the loop: the controller side runs unchanged against a stand-in bench."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from graph_support import HERE, ns
+
+pytestmark = pytest.mark.ros
+
+
+def expected_currents(params_file, acc: np.ndarray) -> np.ndarray:
+    """The same chain in-process: sensing delay as the engine's FIFO, system + damper controller."""
+    from railmr_bringup.chains import build_chain
+    from railmr_msgs_py.params import load_params_file
+    m = load_params_file(params_file)
+    chain = build_chain("test-linear", m, m["simulation"]["seed"])
+    d = chain.sensing_delay_steps
+    out = []
+    for k in range(len(acc)):
+        seen = acc[k - d] if k >= d else np.zeros(4)
+        fa = chain.system_controller.step(seen)
+        out.append(chain.damper_controller.step(seen, fa).current_a)
+    return np.array(out)
+
+
+def test_controller_side_against_standin_bench(ros_env, params_file, tmp_path):
+    out = tmp_path / "bench.json"
+    p = subprocess.run(ns([sys.executable, HERE / "standin_bench.py", "--params", params_file,
+                           "--samples", 300, "--out", out]),
+                       env=ros_env, capture_output=True, text=True, timeout=300)
+    res = json.loads(out.read_text())
+    assert p.returncode == 0 and res["ok"], (res.get("error"), res.get("launch_stderr"), p.stderr)
+    assert res["launch_rc"] == 0, res["launch_stderr"]                  # stopped cleanly by the bench
+    assert "started plant" not in res["launch_stderr"] and "started mr_damper" not in res["launch_stderr"]
+    acc = np.array(res["accelerations"])
+    got = np.array(res["currents"])
+    want = expected_currents(params_file, acc)
+    assert got.shape == want.shape == (300, 2)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+    assert np.abs(got[:3]).max() == 0.0 and np.abs(got[3:]).max() > 0     # 3 periods of sensing delay

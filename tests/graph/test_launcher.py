@@ -1,0 +1,126 @@
+"""The launcher: clean start/stop, a node dying, a bad params file."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import threading
+
+import pytest
+import yaml
+
+from graph_support import RAILMR, ns
+
+pytestmark = pytest.mark.ros
+
+
+class LaunchProcess:
+    """``railmr launch`` in the background, its stderr collected line by line."""
+
+    def __init__(self, cmd, env):
+        self.proc = subprocess.Popen(ns(cmd), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     text=True)
+        self.lines: list[str] = []
+        self.connected = threading.Event()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.lines.append(line)
+            if "graph connected" in line:
+                self.connected.set()
+        self.connected.set()             # EOF: wake up the waiter either way
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def pids(self) -> dict[str, int]:
+        return {m.group(1): int(m.group(2)) for m in re.finditer(r"started (\S+) \(pid (\d+)\)", self.text)}
+
+    def wait(self, timeout=60) -> int:
+        rc = self.proc.wait(timeout=timeout)
+        self.thread.join(timeout=5)
+        return rc
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:                                   # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _long_run(params_file):
+    return [RAILMR, "launch", "--params", params_file, "--controller", "test-linear", "--duration", 3600,
+            "--quiet-nodes", "--ready-timeout", 120]
+
+
+def test_clean_start_and_stop(ros_env, params_file):
+    lp = LaunchProcess(_long_run(params_file), ros_env)
+    assert lp.connected.wait(150), lp.text
+    assert "graph connected: 5 node(s)" in lp.text, lp.text
+    pids = lp.pids()
+    assert set(pids) == {"plant", "sensor_delay", "system_controller", "damper_controller", "mr_damper"}
+    lp.proc.send_signal(signal.SIGINT)            # Ctrl-C
+    assert lp.wait() == 0, lp.text
+    assert "stopped on request" in lp.text
+    assert "died" not in lp.text and "did not stop" not in lp.text, lp.text
+    assert not [r for r, pid in pids.items() if _alive(pid)]
+
+
+def test_node_death_is_reported_by_name(ros_env, params_file):
+    lp = LaunchProcess(_long_run(params_file), ros_env)
+    assert lp.connected.wait(150), lp.text
+    pids = lp.pids()
+    os.kill(pids["system_controller"], signal.SIGKILL)
+    rc = lp.wait()
+    assert rc == 1, lp.text
+    assert "node 'system_controller'" in lp.text and "died" in lp.text and "SIGKILL" in lp.text, lp.text
+    assert not [r for r, pid in pids.items() if _alive(pid)]
+
+
+def test_run_to_the_end_exits_zero(ros_env, params_file):
+    p = subprocess.run(ns([RAILMR, "launch", "--params", params_file, "--controller", "test-linear",
+                           "--duration", 0.05, "--quiet-nodes", "--ready-timeout", 120]),
+                       env=ros_env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "run finished" in p.stderr
+
+
+def _bad_file(tmp_path, params_file, edit):
+    doc = yaml.safe_load(params_file.read_text())
+    edit(doc["/**"]["ros__parameters"])
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize("case", ["negative_mass", "unknown_key", "not_yaml", "missing_file", "unknown_chain"])
+def test_bad_params_fail_before_anything_runs(ros_env, params_file, tmp_path, case):
+    extra = []
+    if case == "negative_mass":
+        path, expect = _bad_file(tmp_path, params_file, lambda p: p["vehicle"].update(m_w=-5.0)), "vehicle.m_w"
+    elif case == "unknown_key":
+        path, expect = _bad_file(tmp_path, params_file, lambda p: p["vehicle"].update(m_ww=1.0)), "vehicle.m_ww"
+    elif case == "not_yaml":
+        path = tmp_path / "bad.yaml"
+        path.write_text("/**:\n  ros__parameters: [unclosed\n")
+        expect = "not valid YAML"
+    elif case == "missing_file":
+        path, expect = tmp_path / "nope.yaml", "not found"
+    else:
+        path, expect, extra = params_file, "unknown controller chain 'no-such'", ["--controller", "no-such"]
+    p = subprocess.run(ns([RAILMR, "launch", "--params", path, *extra]), env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert expect in p.stderr, p.stderr
+    assert "started" not in p.stderr                 # no node was started
+    assert p.stderr.startswith("railmr launch: error:") and "Traceback" not in p.stderr, p.stderr

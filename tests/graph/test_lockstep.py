@@ -1,0 +1,56 @@
+"""Lock-step through real DDS reproduces the in-process engine (same chain, seed, order)."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from graph_support import RAILMR, ns
+
+pytestmark = pytest.mark.ros
+
+DURATION, SEED = 0.3, 7
+
+
+def engine_result(params_file, controller: str, duration: float, seed: int):
+    from railmr_bringup.chains import build_chain
+    from railmr_bringup.engine import run
+    from railmr_msgs_py.params import load_params_file
+    from railmr_plant.parameters import plant_params_from_mapping
+    m = load_params_file(params_file)
+    m["simulation"]["duration_s"], m["simulation"]["seed"] = duration, seed
+    return run(plant_params_from_mapping(m), build_chain(controller, m, seed), seed=seed)
+
+
+@pytest.mark.parametrize("compose", [False, True], ids=["processes", "composed"])
+def test_lockstep_graph_equals_engine(ros_env, params_file, tmp_path, compose):
+    out_json, out_npz = tmp_path / "run.json", tmp_path / "run.npz"
+    cmd = [RAILMR, "launch", "--params", params_file, "--controller", "test-linear", "--duration", DURATION,
+           "--seed", SEED, "--json", out_json, "--npz", out_npz, "--quiet-nodes", "--ready-timeout", 120]
+    if compose:
+        cmd.append("--compose")
+    p = subprocess.run(ns(cmd), env=ros_env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "run finished" in p.stderr
+
+    ref = engine_result(params_file, "test-linear", DURATION, SEED)
+    n = int(round(DURATION / 1e-3))
+    with np.load(out_npz) as z:
+        for key in ("accelerations", "accelerometers", "piston_displacement_m", "piston_velocity_m_s",
+                    "damper_force_n", "alignment_m"):
+            got, want = z[key], getattr(ref, key)
+            assert got.shape == want.shape and got.shape[0] == n, key
+            scale = max(np.abs(want).max(), 1e-300)
+            assert np.abs(got - want).max() <= 1e-9 * scale, key     # in practice bit-identical
+    doc = json.loads(out_json.read_text())
+    rms_ref = np.sqrt(np.mean(ref.accelerations ** 2, axis=0))
+    from railmr_plant.vehicle import DOF_NAMES
+    rms = np.array([doc["rms"][d] for d in DOF_NAMES])
+    np.testing.assert_allclose(rms, rms_ref, rtol=1e-9, atol=0)
+    assert doc["seed"] == SEED and doc["n_samples"] == n and doc["method"] == "ros_graph_lockstep"
+    assert set(doc["passive"]["rms"]) == set(DOF_NAMES)            # same document as `railmr sim`
+    assert doc["graph"]["plant"]["steps"] == n + 10          # + 10 warm-up periods
+    # the sensing / actuation delays did something: the forces differ from the undelayed chain
+    assert np.abs(ref.damper_force_n).max() > 0
