@@ -24,18 +24,20 @@ def engine_result(params_file, controller: str, duration: float, seed: int):
     return run(plant_params_from_mapping(m), build_chain(controller, m, seed), seed=seed)
 
 
-@pytest.mark.parametrize("compose", [False, True], ids=["processes", "composed"])
-def test_lockstep_graph_equals_engine(ros_env, params_file, tmp_path, compose):
+@pytest.mark.parametrize("controller,compose", [("test-linear", False), ("test-linear", True), ("hinf", False)],
+                         ids=["processes", "composed", "hinf-semi-active"])
+def test_lockstep_graph_equals_engine(ros_env, params_file, tmp_path, controller, compose):
+    """``hinf`` is the paper's semi-active scenario: H-infinity, limiter, ANFIS, Bouc-Wen, 50 ms."""
     out_json, out_npz = tmp_path / "run.json", tmp_path / "run.npz"
-    cmd = [RAILMR, "launch", "--params", params_file, "--controller", "test-linear", "--duration", DURATION,
+    cmd = [RAILMR, "launch", "--params", params_file, "--controller", controller, "--duration", DURATION,
            "--seed", SEED, "--json", out_json, "--npz", out_npz, "--quiet-nodes", "--ready-timeout", 120]
     if compose:
         cmd.append("--compose")
-    p = subprocess.run(ns(cmd), env=ros_env, capture_output=True, text=True, timeout=120)
+    p = subprocess.run(ns(cmd), env=ros_env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "run finished" in p.stderr
 
-    ref = engine_result(params_file, "test-linear", DURATION, SEED)
+    ref = engine_result(params_file, controller, DURATION, SEED)
     n = int(round(DURATION / 1e-3))
     with np.load(out_npz) as z:
         for key in ("accelerations", "accelerometers", "piston_displacement_m", "piston_velocity_m_s",

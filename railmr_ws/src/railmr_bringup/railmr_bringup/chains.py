@@ -21,7 +21,11 @@ and every controller of ``railmr_controller.registry`` (``hinf``, ``hinf-ideal-i
 """
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -128,6 +132,44 @@ def _delay_steps(seconds: float, dt: float) -> int:
     return int(round(seconds / dt))
 
 
+#: H-infinity system types and the design variant they use.
+_HINF_VARIANT = {"hinf": "paper", "hinf-shaped": "paper", "hinf-delay": "delay"}
+
+
+def design_cache_dir() -> Path:
+    """Where synthesised H-infinity designs are kept between processes.
+
+    ``$RAILMR_CACHE_DIR``, else ``$XDG_CACHE_HOME/railmr``, else ``~/.cache/railmr``.
+    """
+    if os.environ.get("RAILMR_CACHE_DIR"):
+        return Path(os.environ["RAILMR_CACHE_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "railmr"
+
+
+def hinf_design_file(params: Mapping[str, Any], variant: str) -> Path:
+    """The design file for these parameters: synthesised once, then loaded by every process.
+
+    The key hashes everything a design depends on (the ``controller`` and ``vehicle``
+    sections, the control period, the variant), so a changed parameter makes a new file.
+    Written atomically (temporary file + rename): nodes starting together never read a
+    half-written design.
+    """
+    from railmr_controller.io import save_design
+    from railmr_controller.registry import hinf_design
+
+    key = hashlib.sha256(json.dumps([params.get("controller"), params.get("vehicle"), _dt(params), variant],
+                                    sort_keys=True, default=str).encode()).hexdigest()[:20]
+    path = design_cache_dir() / f"hinf-{variant}-{key}.npz"
+    if not path.is_file():
+        design = hinf_design(dict(params), variant)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        save_design(design, tmp)
+        os.replace(tmp, path)
+    return path
+
+
 def _controlled(name: str):
     """Factory of a chain of railmr_controller.registry's controller ``name``.
 
@@ -142,7 +184,9 @@ def _controlled(name: str):
         sp = spec(name)
         dt = _dt(params)
         lp = loop_params_from_mapping(params)
-        system = build_system_controller(name, dict(params))
+        variant = _HINF_VARIANT.get(sp.system)
+        design_file = hinf_design_file(params, variant) if variant else None
+        system = build_system_controller(name, dict(params), design_file=design_file)
         if sp.actuator == "ideal":
             actuator, damper_ctrl = build_actuator(name), None
         else:

@@ -1,0 +1,309 @@
+"""The recorder node: every railmr topic, ``/clock`` and ``/diagnostics`` into a rosbag2 MCAP bag.
+
+Entry point ``railmr_recorder`` (``railmr launch --record DIR`` starts it with the graph;
+``railmr record DIR`` runs it alone against a running graph)::
+
+    railmr_recorder [-o DIR] [--topics T ...] [--ros-args --params-file FILE -p graph.roles:=[...] ...]
+
+* Subscriptions are *raw* (the CDR bytes as they came off the wire, never deserialised), reliable,
+  with the contract's durability and a deep reader queue (``record.depth``, 10000), so in
+  lock-step nothing is lost: the plant waits for every role of ``graph.roles`` to be ready, and
+  the recorder announces ``recorder`` on ``/railmr/ready`` only once every topic a running role
+  publishes has a matched publisher (plus ``record.settle_s`` for the writers' side to match).
+* Each channel is registered at its first message with the publishers' offered QoS
+  (``get_publishers_info_by_topic``); the schema is the full ``ros2msg`` text (:mod:`.bag`).
+* Run parameters: controller, seed, mode, roles, git revision, params file path go into the
+  ``railmr_run`` metadata record, the params file itself into the ``params.yaml`` attachment, at
+  the start of the file (they survive a crash).
+* SIGINT / SIGTERM: the messages still queued are drained (until ``record.drain_idle_s`` without
+  one), then the MCAP is finished (summary, footer) and ``metadata.yaml`` written. After SIGKILL
+  the file holds everything up to the last complete chunk (chunks close every
+  ``record.flush_period_s``): ``railmr bag recover DIR``.
+
+Parameters (``record.``): ``dir``, ``topics`` ([] = every contract topic), ``depth``,
+``chunk_size``, ``flush_period_s``, ``settle_s``, ``drain_idle_s``, ``overwrite``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+from railmr_msgs_py import topics as T
+from railmr_msgs_py.node_runtime import GraphNode
+
+from . import bag as B
+
+RECORD_DEFAULTS = {
+    "record.dir": "",
+    "record.topics": [],
+    "record.depth": 10000,
+    "record.chunk_size": 512 * 1024,
+    "record.flush_period_s": 1.0,
+    "record.settle_s": 0.5,
+    "record.drain_idle_s": 0.3,
+    "record.drain_max_s": 5.0,
+    "record.overwrite": False,
+}
+
+
+def default_topics() -> list[T.Topic]:
+    """Every topic of the contract (they include /clock and /diagnostics)."""
+    return list(T.ALL_TOPICS)
+
+
+def _sub_qos(topic: T.Topic, depth: int):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    if topic.qos == T.LATCHED:
+        return T.ready_sub_qos()
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def _contract_qos(topic: T.Topic) -> list[dict]:
+    q = T.qos(topic.qos)
+    return [B.qos_from_rclpy(q)]
+
+
+class RecorderNode(GraphNode):
+    role = T.RECORDER
+
+    def __init__(self, out_dir: str | None = None, topics: list[str] | None = None,
+                 params_file: str | None = None, **kw):
+        super().__init__(**kw)
+        self.rec_out = out_dir or self._rec("dir") or self._param("graph.record_dir", "")
+        if not self.rec_out:
+            from railmr_msgs_py.errors import RailmrUserError
+            raise RailmrUserError("no output directory: give -o DIR, -p record.dir:=DIR or -p graph.record_dir:=DIR")
+        names = list(topics or self._rec("topics") or [])
+        by_name = {t.name: t for t in default_topics()}
+        if names:
+            unknown = [n for n in names if n not in by_name]
+            if unknown:
+                from railmr_msgs_py.errors import RailmrUserError
+                raise RailmrUserError(f"not railmr topics: {', '.join(unknown)} (known: {', '.join(by_name)})")
+            selected = [by_name[n] for n in names]
+        else:
+            selected = default_topics()
+        mapping = self.params_mapping()
+        seed = mapping.get("simulation", {}).get("seed", "")
+        from railmr_bringup.chains import DEFAULT_CHAIN
+        roles = self.graph("roles")
+        self.run = {
+            "controller": self.graph("controller") or DEFAULT_CHAIN,
+            "seed": seed,
+            "mode": self.graph("mode"),
+            "roles": ",".join(roles),
+            "git_revision": B.git_revision(),
+            "params_file": os.path.abspath(params_file) if params_file else "",
+            "control_period_s": mapping.get("simulation", {}).get("control_period_s", ""),
+            "duration_s": mapping.get("simulation", {}).get("duration_s", ""),
+            "warmup_s": mapping.get("simulation", {}).get("warmup_s", ""),
+            "speed_kmh": mapping.get("simulation", {}).get("speed_kmh", ""),
+            "started_utc": B.utc_now(),
+            "host": socket.gethostname(),
+            "recorder": "railmr_recorder",
+        }
+        params_text = None
+        if params_file:
+            try:
+                params_text = Path(params_file).read_text()
+            except OSError as exc:
+                self.get_logger().warning(f"cannot read params file {params_file}: {exc}")
+        self.writer = B.BagWriter(self.rec_out, chunk_size=int(self._rec("chunk_size")),
+                                  flush_period_s=float(self._rec("flush_period_s")), run_info=self.run,
+                                  params_text=params_text, overwrite=bool(self._rec("overwrite")),
+                                  attachments={B.EFFECTIVE_PARAMS_ATTACHMENT: B.effective_params_yaml({k: v for k, v in mapping.items() if k != "record"})})
+        depth = int(self._rec("depth"))
+        running = set(roles)
+        publish_state = bool(self.graph("publish_state"))
+        self.subs = []
+        self.received = 0
+        for t in selected:
+            sub = self.create_subscription(t.msg, t.name, self._make_cb(t), _sub_qos(t, depth), raw=True)
+            self.subs.append(sub)
+            if self._expect_publisher(t, running, publish_state):
+                self.require_input(sub)
+        self.settle_s = float(self._rec("settle_s"))
+        self._last_rx = time.monotonic()
+        self._idle_announced = True
+        self._matched_since: float | None = None
+        self.get_logger().info(f"recording {len(selected)} topics to {self.writer.mcap_path}")
+
+    # --- parameters
+    def _param(self, name: str, default):
+        return self.get_parameter(name).value if self.has_parameter(name) else default
+
+    def _rec(self, key: str):
+        name = "record." + key
+        if self.has_parameter(name):
+            v = self.get_parameter(name).value
+            return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
+        return RECORD_DEFAULTS[name]
+
+    def _expect_publisher(self, t: T.Topic, running: set, publish_state: bool) -> bool:
+        """Wait for a publisher of ``t`` before announcing ready: some running role publishes it."""
+        if t in (T.DIAGNOSTICS, T.READY):
+            return False
+        if t is T.PLANT_STATE and not publish_state:
+            return False
+        if t is T.CLOCK_TOPIC and self.graph("mode") != "lockstep":
+            return False
+        return bool(running & set(t.publishers) - {self.role})
+
+    def connected(self) -> bool:
+        if not super().connected():
+            self._matched_since = None
+            return False
+        now = time.monotonic()
+        if self._matched_since is None:
+            self._matched_since = now
+        return now - self._matched_since >= self.settle_s
+
+    # --- messages
+    def _make_cb(self, t: T.Topic):
+        writer = self.writer
+        state = {"cid": None}
+        data_topic = t not in (T.DIAGNOSTICS, T.READY)     # its own diagnostics do not count as traffic
+
+        def cb(data: bytes) -> None:
+            now = time.time_ns()
+            cid = state["cid"]
+            if cid is None:
+                cid = state["cid"] = writer.add_topic(t.name, t.type, self._offered_qos(t))
+            writer.write(cid, data, now)
+            self.received += 1
+            if data_topic:
+                self._last_rx = time.monotonic()
+                self._idle_announced = False
+        return cb
+
+    def _offered_qos(self, t: T.Topic) -> list[dict]:
+        try:
+            infos = self.get_publishers_info_by_topic(t.name)
+            profiles = [B.qos_from_rclpy(i.qos_profile) for i in infos]
+        except Exception:  # graph query failed: the contract says what is offered
+            profiles = []
+        return profiles or _contract_qos(t)
+
+    def poll(self) -> None:
+        super().poll()
+        self.writer.maybe_flush()
+        # caught up (nothing received for drain_idle_s): say so at once on /diagnostics, so a launcher
+        # can wait for it before it stops the publishers (their unacknowledged samples die with them)
+        if not self._idle_announced and time.monotonic() - self._last_rx >= float(self._rec("drain_idle_s")):
+            self._idle_announced = True
+            self.publish_diagnostics()
+
+    def status(self) -> dict:
+        idle = time.monotonic() - self._last_rx
+        return {**super().status(), "messages": self.writer.message_count, "topics": len(self.writer.topics),
+                "idle_s": round(idle, 3), "caught_up": idle >= float(self._rec("drain_idle_s"))}
+
+    def close(self) -> Path:
+        return self.writer.close()
+
+    def destroy_node(self):
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+# ------------------------------------------------------------------ driving
+
+class _Signals:
+    count = 0
+
+
+def _on_signal(signum, _frame) -> None:
+    _Signals.count += 1
+
+
+def install_signal_handlers() -> None:
+    import signal
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+
+def run_recorder(node: RecorderNode, *, max_idle_s: float = 0.05, stop=None) -> None:
+    """spin_once loop until SIGINT/SIGTERM (or ``node.done``), then drain the queued messages
+    (until ``record.drain_idle_s`` without one, at most ``record.drain_max_s``, or a second signal)."""
+    from rclpy.experimental import EventsExecutor
+    stop = stop or (lambda: _Signals.count)
+    drain_max_s = float(node._rec("drain_max_s"))
+    ex = EventsExecutor()
+    ex.add_node(node)
+    try:
+        while not stop() and not node.done:
+            ex.spin_once(timeout_sec=max_idle_s)
+            node.poll()
+        idle = float(node._rec("drain_idle_s"))
+        end = time.monotonic() + drain_max_s
+        last_n, last_t = node.received, time.monotonic()
+        while time.monotonic() < end and stop() < 2:
+            ex.spin_once(timeout_sec=0.02)
+            if node.received != last_n:
+                last_n, last_t = node.received, time.monotonic()
+            elif time.monotonic() - last_t >= idle:
+                break
+    finally:
+        ex.remove_node(node)
+        ex.shutdown() if hasattr(ex, "shutdown") else None
+
+
+def _params_file_from(argv: list[str]) -> str | None:
+    if "--ros-args" not in argv:
+        return None
+    ros = argv[argv.index("--ros-args"):]
+    for i, a in enumerate(ros[:-1]):
+        if a == "--params-file":
+            return ros[i + 1]
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from railmr_msgs_py.errors import is_user_error
+    from railmr_msgs_py.node_runtime import set_ros_defaults
+    set_ros_defaults()
+    argv = list(sys.argv if argv is None else argv)
+    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    p = argparse.ArgumentParser(prog="railmr_recorder", description="Record railmr topics to a rosbag2 MCAP bag.")
+    p.add_argument("-o", "--out", help="bag directory (default: parameter record.dir)")
+    p.add_argument("--topics", nargs="+", help="topics to record (default: every railmr topic)")
+    p.add_argument("--params-file", help="params file to store in the bag (also read from --ros-args)")
+    args = p.parse_args(own)
+    params_file = args.params_file or _params_file_from(argv)
+    ros_argv = [argv[0]] + (argv[argv.index("--ros-args"):] if "--ros-args" in argv else [])
+    install_signal_handlers()
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        try:
+            node = RecorderNode(out_dir=args.out, topics=args.topics, params_file=params_file)
+        except Exception as exc:
+            if is_user_error(exc):
+                print(f"railmr_recorder: error: {exc}", file=sys.stderr, flush=True)
+                return 2
+            raise
+        run_recorder(node)
+        n, path = node.writer.message_count, node.writer.dir
+        node.destroy_node()
+        node = None
+        print(f"railmr_recorder: {n} messages -> {path}", file=sys.stderr, flush=True)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

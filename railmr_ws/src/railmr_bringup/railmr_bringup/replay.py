@@ -1,0 +1,250 @@
+"""``railmr replay BAG``: republish a recorded bag.
+
+Timing modes:
+
+* **timed** (default, ``--rate R``): the recorded relative receive times, scaled by ``1/R``
+  (``--rate 2`` = twice as fast); ``--rate 0`` publishes as fast as possible without waiting.
+* **lock-step** (``--wait-for TOPIC``): messages are grouped by sample stamp; after publishing
+  sample ``j`` (its ``/clock`` first with ``--clock``) the replayer waits until ``TOPIC`` comes back
+  stamped ``j`` from the nodes under test, then goes on: as fast as the nodes can go, nothing
+  dropped, deterministic. ``--compare`` then checks every response against the recorded message
+  of ``TOPIC`` with the same stamp (byte-identical CDR, and the largest numeric difference).
+
+This is the open-loop re-evaluation a bench engineer does: replay the recorded (delayed)
+accelerometers and active forces into a controller and compare its current commands with the
+recorded ones::
+
+    railmr launch --nodes system_controller,damper_controller --controller C &
+    railmr replay BAG --topics /railmr/accel_delayed/... --wait-for /railmr/damper_current_controller/commands \\
+        --wait-ready system_controller,damper_controller --compare
+
+``/railmr/ready`` is never replayed (it would fake a node's readiness) and ``/clock`` only with
+``--clock``. Publishers use the contract's QoS (``railmr_msgs_py.topics``).
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from railmr_msgs_py import topics as T
+
+from . import bag as B
+
+NEVER_REPLAYED = {T.READY.name}
+#: The controller side of the loop: what it consumes (open-loop replay input) and what it answers.
+CONTROLLER_INPUTS = tuple(t.name for t in T.ACCEL_DELAYED_TOPICS)
+CONTROLLER_OUTPUT = T.CURRENT_COMMAND.name
+
+
+def stamp_of(topic_type: str, data: bytes) -> int | None:
+    """Sample stamp (ns) of a recorded message: the header stamp, /clock's time, or the current
+    command's stamp label; None for messages without one."""
+    if topic_type == "std_msgs/msg/Float64MultiArray":
+        from railmr_msgs_py.convert import current_values
+        try:
+            return current_values(B.decode(topic_type, data))[0]
+        except ValueError:
+            return None
+    if topic_type in ("std_msgs/msg/String",):
+        return None
+    try:
+        return B.cdr_stamp_ns(data)
+    except Exception:  # noqa: BLE001 - a type whose first field is not a Time
+        return None
+
+
+@dataclass
+class ReplayStats:
+    published: dict = field(default_factory=lambda: defaultdict(int))
+    samples: int = 0
+    timeouts: int = 0
+    responses: int = 0
+    identical: int = 0
+    different: int = 0
+    missing: int = 0
+    max_abs_diff: float = 0.0
+    wall_s: float = 0.0
+    loops: int = 0
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["published"] = dict(self.published)
+        return d
+
+
+class Replayer:
+    def __init__(self, bag, topics=None, rate: float = 1.0, clock: bool = False, loop: bool = False,
+                 wait_for: str | None = None, wait_ready=(), compare: bool = False, timeout_s: float = 5.0,
+                 match_timeout_s: float = 10.0, context=None, log=print):
+        self.bag, self.rate, self.clock, self.loop = bag, float(rate), clock, loop
+        self.wait_for, self.wait_ready, self.compare = wait_for, tuple(wait_ready), compare
+        self.timeout_s, self.match_timeout_s = timeout_s, match_timeout_s
+        self.context, self.log = context, log
+        self.stats = ReplayStats()
+        wanted = set(topics) if topics else None
+        self.msgs = []
+        self.recorded_out: dict[int, bytes] = {}
+        self.types: dict[str, str] = {}
+        for topic, typ, log_ns, data in B.iter_messages(bag):
+            if wait_for and topic == wait_for:
+                s = stamp_of(typ, data)
+                if s is not None:
+                    self.recorded_out[s] = data
+                self.types[topic] = typ
+                if wanted is None:
+                    continue
+            if topic in NEVER_REPLAYED and not (wanted and topic in wanted):
+                continue
+            if topic == T.CLOCK_TOPIC.name and not clock:
+                continue
+            if wanted is not None and topic not in wanted and not (clock and topic == T.CLOCK_TOPIC.name):
+                continue
+            self.types[topic] = typ
+            self.msgs.append((topic, log_ns, data))
+        if not self.msgs:
+            raise B.BagError(f"{bag}: nothing to replay (topics {sorted(wanted) if wanted else 'all'})")
+
+    # ------------------------------------------------------------------ ROS
+    def _setup(self):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from std_msgs.msg import String
+        self.node = rclpy.create_node("railmr_replay", context=self.context, start_parameter_services=False)
+        by_name = {t.name: t for t in T.ALL_TOPICS}
+        self.pubs = {}
+        for topic, typ in self.types.items():
+            if topic == self.wait_for and not any(m[0] == topic for m in self.msgs):
+                continue
+            t = by_name.get(topic)
+            self.pubs[topic] = self.node.create_publisher(T.msg_type(typ), topic,
+                                                          T.qos(t.qos if t else T.DATA))
+        self.responses: dict[int, bytes] = {}
+        self.last_response: int | None = None
+        if self.wait_for:
+            typ = self.types.get(self.wait_for) or by_name[self.wait_for].type
+            self.out_type = typ
+            self.node.create_subscription(T.msg_type(typ), self.wait_for, self._on_response,
+                                          T.qos(T.DATA), raw=True)
+        self.ready_roles: set[str] = set()
+        self.node.create_subscription(String, T.READY.name,
+                                      lambda m: self.ready_roles.add(m.data.split()[0]) if m.data else None,
+                                      T.ready_sub_qos())
+        self.ex = EventsExecutor(context=self.context)
+        self.ex.add_node(self.node)
+
+    def _on_response(self, data: bytes) -> None:
+        s = stamp_of(self.out_type, data)
+        if s is not None:
+            self.responses[s] = data
+            self.last_response = s
+
+    def _spin_until(self, cond, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > end:
+                return False
+            self.ex.spin_once(timeout_sec=0.01)
+        return True
+
+    def _wait_connected(self) -> None:
+        if self.wait_ready:
+            need = set(self.wait_ready)
+            if not self._spin_until(lambda: need <= self.ready_roles, self.match_timeout_s):
+                raise B.BagError(f"replay: nodes not ready after {self.match_timeout_s:g} s: "
+                                 f"{', '.join(sorted(need - self.ready_roles))}")
+        ok = self._spin_until(lambda: all(p.get_subscription_count() >= 1 for p in self.pubs.values()),
+                              self.match_timeout_s if not self.wait_ready else 2.0)
+        if not ok:
+            lonely = [t for t, p in self.pubs.items() if p.get_subscription_count() < 1]
+            self.log(f"replay: no subscriber (yet) for {', '.join(lonely)}")
+        end = time.monotonic() + 0.3      # let the writers' side of the matching complete
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.02)
+
+    # ------------------------------------------------------------------ modes
+    def _timed(self) -> None:
+        from railmr_msgs_py.node_runtime import stop_requested
+        t_first = self.msgs[0][1]
+        t0 = time.monotonic()
+        for topic, log_ns, data in self.msgs:
+            if stop_requested():
+                return
+            if self.rate > 0:
+                due = t0 + (log_ns - t_first) * 1e-9 / self.rate
+                while True:
+                    left = due - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.ex.spin_once(timeout_sec=min(left, 0.05))
+            self.pubs[topic].publish(data)
+            self.stats.published[topic] += 1
+        self._spin_until(lambda: False, 0.2)
+
+    def _lockstep(self) -> None:
+        groups: dict[int, list] = defaultdict(list)
+        for topic, _log, data in self.msgs:
+            s = stamp_of(self.types[topic], data)
+            if s is not None:
+                groups[s].append((topic != T.CLOCK_TOPIC.name, topic, data))   # /clock first
+        from railmr_msgs_py.node_runtime import stop_requested
+        for s in sorted(groups):
+            if stop_requested():
+                return
+            for _, topic, data in sorted(groups[s], key=lambda x: x[0]):
+                self.pubs[topic].publish(data)
+                self.stats.published[topic] += 1
+            self.stats.samples += 1
+            if not self._spin_until(lambda: s in self.responses, self.timeout_s):
+                self.stats.timeouts += 1
+                self.log(f"replay: no {self.wait_for} stamped {s} ns within {self.timeout_s:g} s")
+                if self.stats.timeouts >= 3:
+                    raise B.BagError(f"replay: the nodes under test do not answer on {self.wait_for}")
+
+    def _compare(self) -> None:
+        st = self.stats
+        st.responses = len(self.responses)
+        msg_cls = T.msg_type(self.out_type)
+        from rclpy.serialization import deserialize_message
+        for s, rec in self.recorded_out.items():
+            got = self.responses.get(s)
+            if got is None:
+                st.missing += 1
+                continue
+            if got == rec:
+                st.identical += 1
+                continue
+            st.different += 1
+            a, b = deserialize_message(got, msg_cls), deserialize_message(rec, msg_cls)
+            va = np.asarray(getattr(a, "data", []), float)
+            vb = np.asarray(getattr(b, "data", []), float)
+            if va.shape == vb.shape and va.size:
+                st.max_abs_diff = max(st.max_abs_diff, float(np.max(np.abs(va - vb))))
+            else:
+                st.max_abs_diff = float("inf")
+
+    def run(self) -> ReplayStats:
+        self._setup()
+        try:
+            self._wait_connected()
+            t0 = time.monotonic()
+            while True:
+                self.stats.loops += 1
+                if self.wait_for:
+                    self._lockstep()
+                else:
+                    self._timed()
+                if not self.loop:
+                    break
+                from railmr_msgs_py.node_runtime import stop_requested
+                if stop_requested():
+                    break
+            self.stats.wall_s = time.monotonic() - t0
+            if self.wait_for and self.compare:
+                self._compare()
+            return self.stats
+        finally:
+            self.ex.remove_node(self.node)
+            self.node.destroy_node()

@@ -1,0 +1,66 @@
+"""``railmr launch --record DIR``: a short lock-step run of the whole graph (test-linear chain),
+recorded without losing a message; and a passive run."""
+from __future__ import annotations
+
+import pytest
+
+from recording_support import N_SHORT
+
+pytestmark = pytest.mark.ros
+
+LOOP_TOPICS = ["/clock", "/railmr/accel/carbody_front", "/railmr/accel/carbody_rear", "/railmr/accel/bogie_front",
+               "/railmr/accel/bogie_rear", "/railmr/accel_delayed/carbody_front",
+               "/railmr/accel_delayed/carbody_rear", "/railmr/accel_delayed/bogie_front",
+               "/railmr/accel_delayed/bogie_rear", "/railmr/damper/piston", "/railmr/plant/state",
+               "/railmr/control/active_force", "/railmr/control/desired_force",
+               "/railmr/damper_current_controller/commands", "/railmr/damper/force"]
+
+
+def _stamps(bag):
+    from railmr_bringup import bag as B
+    from railmr_bringup.replay import stamp_of
+    out, diag = {}, {}
+    for topic, typ, _t, data in B.iter_messages(bag):
+        if topic == "/diagnostics":
+            for st in B.decode(typ, data).status:
+                diag[st.name] = {kv.key: kv.value for kv in st.values}
+        elif topic != "/railmr/ready":
+            out.setdefault(topic, []).append(stamp_of(typ, data))
+    return out, diag
+
+
+def test_lockstep_graph_recorded_without_loss(graph_bags):
+    """Every node publishes exactly one message per sample in lock-step: N on every loop topic,
+    stamps 0..N-1 ms each once, and the plant's own count of published samples agrees."""
+    bag, _js, _err = graph_bags["semi"]
+    stamps, diag = _stamps(bag)
+    for topic in LOOP_TOPICS:
+        assert len(stamps.get(topic, [])) == N_SHORT, f"{topic}: {len(stamps.get(topic, []))} of {N_SHORT}"
+        assert sorted(stamps[topic]) == [j * 1_000_000 for j in range(N_SHORT)], topic
+    assert int(diag["railmr/plant"]["steps"]) == N_SHORT
+
+
+def test_recorded_run_parameters(graph_bags):
+    from railmr_bringup import bag as B
+    bag, _js, _err = graph_bags["semi"]
+    run, texts = B.run_info(bag)
+    assert run["controller"] == "test-linear" and run["mode"] == "lockstep"
+    assert set(run["roles"].split(",")) >= {"plant", "sensor_delay", "system_controller", "damper_controller",
+                                            "mr_damper", "recorder"}
+    eff = B.effective_params(bag)
+    assert eff["simulation"]["warmup_s"] == pytest.approx(0.1) and eff["simulation"]["duration_s"] == pytest.approx(0.5)
+    assert "params.yaml" in texts and "vehicle:" in texts["params.yaml"]
+
+
+def test_passive_run_recorded(graph_bags):
+    """The passive chain has no loop to pace its plant (it runs free with keep-last-100 writers), so
+    a recorder that falls behind can miss samples there (docs/recording.md); what is recorded is
+    right: every stamp on the grid, none twice, and (nearly) all of them."""
+    bag, _js, _err = graph_bags["passive"]
+    stamps, _ = _stamps(bag)
+    assert set(stamps) >= {"/clock", "/railmr/plant/state", "/railmr/damper/piston"}
+    assert "/railmr/damper/force" not in stamps
+    for topic in ("/clock", "/railmr/plant/state", "/railmr/damper/piston"):
+        s = stamps[topic]
+        assert len(set(s)) == len(s) and set(s) <= {j * 1_000_000 for j in range(N_SHORT)}, topic
+        assert len(s) >= 0.9 * N_SHORT, topic
