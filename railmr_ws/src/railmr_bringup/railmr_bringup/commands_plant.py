@@ -65,6 +65,12 @@ def register(sub) -> None:
     p.add_argument("--seeds", type=int, default=20, metavar="N", help="seeds 1..N for the in-process tables")
     p.add_argument("--reproduction-doc", metavar="FILE", default=None,
                    help="also regenerate docs/reproduction.md (figures go to its figures/ folder)")
+    p.add_argument("--graph", default="passive,hinf", metavar="LIST",
+                   help="controllers to run through the ROS 2 graph (lock-step, recorded, reported); "
+                        "'' = none (default: passive,hinf)")
+    p.add_argument("--graph-duration", type=float, default=None, metavar="S",
+                   help="simulated seconds of each graph run (default: params, 10 s)")
+    p.add_argument("--compose", action="store_true", help="graph runs with all nodes in one process")
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("track", help="generate track irregularities; PSD check and Figs 3-4")
@@ -231,8 +237,13 @@ def cmd_study(args) -> int:
     out = Path(args.out)
     doc = Path(args.reproduction_doc) if args.reproduction_doc else None
     cmd = "railmr study" + (f" --reproduction-doc {args.reproduction_doc}" if doc else "")
-    run_study(mapping, out, list(range(1, args.seeds + 1)), doc_path=doc, command=cmd)
-    print(f"report: {out / 'report.md'}" + (f"; regenerated {doc}" if doc else ""))
+    graph = [c.strip() for c in args.graph.split(",") if c.strip()]
+    study = run_study(mapping, out, list(range(1, args.seeds + 1)), doc_path=doc, command=cmd,
+                      graph_controllers=graph, params_file=args.params, graph_duration=args.graph_duration,
+                      compose=args.compose)
+    print(f"in-process passive tables: {out / 'report.md'}" + (f"; regenerated {doc}" if doc else ""))
+    if "report" in study:
+        print(f"report of the recorded ROS graph runs ({', '.join(graph)}): {study['report']['html']}")
     return 0
 
 

@@ -115,7 +115,45 @@ def reproduction_doc(study: dict, figure_dir_rel: str, command: str) -> str:
     ])
 
 
-def run_study(mapping: dict, out: Path, seeds: list[int], doc_path: Path | None = None, command: str = "") -> dict:
+def graph_runs(out: Path, controllers: list[str], params_file: str | None, seed: int,
+               duration: float | None, compose: bool = False) -> dict[str, Path]:
+    """Run each controller through the ROS 2 graph in lock-step, recorded to MCAP.
+
+    ``railmr launch`` subprocesses (every node its own process unless ``compose``);
+    returns ``{controller: bag directory}``. A failed launch raises with its stderr tail.
+    """
+    import subprocess
+    import sys
+
+    from railmr_msgs_py.errors import RailmrUserError
+    exe = str(Path(sys.executable).with_name("railmr"))
+    bags = {}
+    for name in controllers:
+        bag = out / "bags" / name
+        if bag.exists():
+            import shutil
+            shutil.rmtree(bag)
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        cmd = [exe, "launch", "--controller", name, "--seed", str(seed), "--record", str(bag),
+               "--json", str(out / f"graph_{name}.json"), "--quiet-nodes", "--ready-timeout", "120"]
+        if params_file:
+            cmd += ["--params", params_file]
+        if duration:
+            cmd += ["--duration", str(duration)]
+        if compose:
+            cmd.append("--compose")
+        print(f"study: ROS graph, lock-step, {name}: {' '.join(cmd[1:])}", flush=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RailmrUserError(f"railmr launch --controller {name} failed (exit {proc.returncode}):\n"
+                                  + "\n".join(proc.stderr.strip().splitlines()[-15:]))
+        bags[name] = bag
+    return bags
+
+
+def run_study(mapping: dict, out: Path, seeds: list[int], doc_path: Path | None = None, command: str = "",
+              graph_controllers: list[str] | None = None, params_file: str | None = None,
+              graph_duration: float | None = None, compose: bool = False) -> dict:
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
@@ -128,4 +166,8 @@ def run_study(mapping: dict, out: Path, seeds: list[int], doc_path: Path | None 
     if doc_path is not None:
         rel = Path("figures")
         doc_path.write_text(reproduction_doc(study, str(rel), command))
+    if graph_controllers:
+        from .report import build
+        bags = graph_runs(out, graph_controllers, params_file, seeds[0], graph_duration, compose)
+        study["report"] = build([str(b) for b in bags.values()], str(out / "report"), list(bags))
     return study

@@ -85,6 +85,15 @@ class ControllerParams:
     skyhook_c_n_s_per_m: float = bounded(min=0, unit="N s/m", default=60000.0)
     #: corner of the leaky integrator acceleration -> velocity (drift-free), Hz
     skyhook_leak_hz: float = bounded(gt=0, unit="Hz", default=0.1)
+    #: current-shaping semi-active controllers (``predictive-skyhook``, ``hinf-shaped``;
+    #: semi_active.py): skyhook gain, prediction horizon, current low-pass, clipping on the
+    #: predicted piston velocity, scale of the H-infinity demand
+    shaping_c_sky_n_s_per_m: float = bounded(min=0, unit="N s/m", default=150000.0)
+    shaping_predict_s: float = bounded(min=0, max=1, unit="s", default=0.08)
+    shaping_current_lowpass_hz: float = bounded(min=0, unit="Hz", default=3.0)
+    shaping_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=0.0)
+    shaping_clip: bool = True
+    shaping_hinf_gain: float = bounded(min=0, default=0.5)
 
     def with_(self, **changes) -> "ControllerParams":
         """A copy with some fields changed (for tests and studies)."""

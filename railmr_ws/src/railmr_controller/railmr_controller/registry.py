@@ -16,6 +16,8 @@ active-hinf            H∞ (paper structure)   none                            
 skyhook                skyhook (clipped)      limiter (eq 38) + ANFIS inverse      MR damper
 hinf-delay             delay-aware H∞         limiter (eq 38) + ANFIS inverse      MR damper
 active-hinf-delay      delay-aware H∞         none                                 IdealActuator
+predictive-skyhook     current shaping (sky)  limiter (eq 38) + ANFIS inverse      MR damper
+hinf-shaped            current shaping (H∞)   limiter (eq 38) + ANFIS inverse      MR damper
 =====================  =====================  ==================================  ============
 """
 from __future__ import annotations
@@ -35,7 +37,7 @@ ActuatorKind = Literal["none", "mr-damper", "ideal"]
 class ControllerSpec:
     name: str
     description: str
-    system: Literal["none", "hinf", "hinf-delay", "skyhook"]
+    system: Literal["none", "hinf", "hinf-delay", "skyhook", "predictive-skyhook", "hinf-shaped"]
     damper_side: DamperSide
     actuator: ActuatorKind
 
@@ -59,6 +61,11 @@ CONTROLLERS: dict[str, ControllerSpec] = {s.name: s for s in (
                    "hinf-delay", "limiter+anfis", "mr-damper"),
     ControllerSpec("active-hinf-delay", "the hinf-delay system controller on an ideal force actuator",
                    "hinf-delay", "none", "ideal"),
+    ControllerSpec("predictive-skyhook", "own design: skyhook demand predicted 50 ms ahead -> smooth current -> "
+                   "feasible force (semi_active.py), MR dampers, ANFIS inverse",
+                   "predictive-skyhook", "limiter+anfis", "mr-damper"),
+    ControllerSpec("hinf-shaped", "the hinf H-infinity force as demand of the current-shaping controller "
+                   "(semi_active.py), MR dampers, ANFIS inverse", "hinf-shaped", "limiter+anfis", "mr-damper"),
 )}
 
 _DESIGN_CACHE: dict[str, object] = {}
@@ -115,12 +122,30 @@ def build_system_controller(name: str, params=None, *, design_file=None):
         from .baselines import SkyhookController
         _, pp, cp = _params(params)
         return SkyhookController(cp.skyhook_c_n_s_per_m, pp.simulation.control_period_s, cp.skyhook_leak_hz)
+    if s.system in ("predictive-skyhook", "hinf-shaped"):
+        return _shaping_controller(name, params, design_file)
     if design_file is not None:
         from .io import load_design
         design = load_design(design_file)
     else:
         design = hinf_design(params, "paper" if s.system == "hinf" else "delay")
     return design.system_controller(name)
+
+
+def _shaping_controller(name: str, params, design_file=None):
+    from railmr_damper.bouc_wen import damper_params_from_mapping
+    from railmr_damper.velocity_estimator import velocity_estimator_params_from_mapping
+
+    from .semi_active import CurrentShapingController
+    mapping, pp, cp = _params(params)
+    demand = None
+    if spec(name).system == "hinf-shaped":
+        demand = build_system_controller("hinf", mapping, design_file=design_file)
+    return CurrentShapingController(
+        damper_params_from_mapping(mapping), velocity_estimator_params_from_mapping(mapping),
+        pp.simulation.control_period_s, c_sky=cp.shaping_c_sky_n_s_per_m, predict_s=cp.shaping_predict_s,
+        leak_hz=cp.skyhook_leak_hz, clip=cp.shaping_clip, current_lowpass_hz=cp.shaping_current_lowpass_hz,
+        current_rate_a_per_s=cp.shaping_current_rate_a_per_s, demand=demand, demand_gain=cp.shaping_hinf_gain)
 
 
 def build_actuator(name: str):

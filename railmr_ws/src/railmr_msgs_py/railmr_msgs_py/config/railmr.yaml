@@ -147,3 +147,24 @@
       delay_force_weight: {gain: 3.0e-6, num: [2.533e-2, 0.2228, 1.0], den: [2.814e-5, 7.427e-3, 1.0]}  # 1 Hz -> 30 Hz high-pass, x900
       skyhook_c_n_s_per_m: 60000.0 # skyhook gain per damper
       skyhook_leak_hz: 0.1         # drift-free integrator corner
+      # current shaping (predictive-skyhook, hinf-shaped; semi_active.py, docs/controller.md S1-S4)
+      shaping_c_sky_n_s_per_m: 150000.0   # skyhook demand gain per damper
+      shaping_predict_s: 0.08      # v + tau a: 50 ms loop delay + the lag of the current low-pass
+      shaping_current_lowpass_hz: 3.0     # anti-chatter low-pass of the commanded current
+      shaping_current_rate_a_per_s: 0.0   # optional current rate limit (0 = off)
+      shaping_clip: true           # zero demand where the predicted piston velocity disagrees
+      shaping_hinf_gain: 0.5       # hinf-shaped: scale of the H-infinity force demand
+
+    reliability:                   # faults (issue 7, docs/reliability.md); railmr_msgs_py/reliability.py
+      sensor_timeout_s: 0.1        # damper controller: inputs older than this -> fail-safe current + ERROR
+      command_timeout_s: 0.1       # MR damper: current command older than this -> fail-safe current
+      failsafe_current_a: 0.5      # constant "passive-on" coil current, within [current_min_a, current_max_a]
+      max_abs_accel_m_s2: 1000.0   # inputs beyond these (finite but absurd) are rejected and counted
+      max_abs_force_n: 1.0e+6
+      max_abs_piston_m: 1.0
+      max_abs_piston_velocity_m_s: 20.0
+      max_abs_current_a: 100.0
+      max_stamp_lead_s: 0.1        # a stamp further ahead of the node's clock is rejected
+      restart_nodes: ""            # roles `railmr launch` restarts when they die, e.g. "system_controller,damper_controller"
+      max_restarts: 3              # per role
+      restart_delay_s: 0.2

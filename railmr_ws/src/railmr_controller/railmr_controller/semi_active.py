@@ -1,0 +1,165 @@
+"""Semi-active system controllers that command *feasible* forces (issue 4).
+
+The damper side (``railmr_damper``: force limiter eq 38 + ANFIS / exact inverse) turns an
+active force into a coil current using its own piston-velocity estimate (accelerometers
+only, no roll terms) and its own open-loop Bouc-Wen model. An infeasible active force
+(the H∞ force is ~5x what an MR damper gives, half of it non-dissipative) is clipped by
+eq (38) at the *estimated* velocity 25 ms before the current reaches the damper; the
+result chatters between the current limits, and that chatter (not the damper force level:
+a constant current leaves the bogie rolls within 3 % of passive) is what excites bogie
+roll.
+
+:class:`CurrentShapingController` decides instead *which current* the damper should
+carry when the command arrives (50 ms after the measurement), smooths it, and hands the
+damper side the force its own model gives at that current (so the limiter passes it and
+the inverse returns about that current):
+
+1. velocities from the four accelerometers (drift-free integrators ``s/(s+ω_c)²``):
+   car-body absolute lateral velocity at each damper point ``v_b`` and the damper side's
+   piston-velocity estimate ``v_r`` (the same :class:`VelocityEstimator` the damper
+   controller runs, so the same number);
+2. delay compensation: ``v̂ = v + τ a`` (τ = the loop delay, ``a`` the measured
+   acceleration; exact for the 0.7-1 Hz body modes up to 2 % amplitude / 17° at 1 Hz... the
+   first-order Taylor step of the velocity);
+3. a demand ``F* = c_sky v̂_b`` (skyhook; optionally an H∞ active force instead),
+   optionally clipped where the predicted piston velocity disagrees in sign;
+4. the current giving ``|F*|`` on a saturated hysteresis loop (eqs 19-23 at ``|z| = z_b``),
+   low-passed (first order, ``current_lowpass_hz``) and rate-limited
+   (``current_rate_a_per_s``): the anti-chatter filter;
+5. the output force ``F = F_BW(z_m, v_r, I)``: the Bouc-Wen force at the damper side's
+   model state ``z_m`` (replicated here from the same equations and inputs) and velocity
+   estimate - a force eq (38) leaves untouched and whose exact inverse is ``I``.
+
+Everything here uses only the accelerometers the paper has; the damper parameters are
+read from the same parameter file as the damper side.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .baselines import drift_free_integrator
+
+
+class CurrentShapingController:
+    """Semi-active controller: demand -> smooth current -> feasible force (damper convention)."""
+
+    def __init__(self, damper_params, estimator_params, dt: float, *, c_sky: float = 250e3,
+                 predict_s: float = 0.05, leak_hz: float = 0.1, clip: bool = False,
+                 current_lowpass_hz: float = 5.0, current_rate_a_per_s: float = 50.0,
+                 current_max_a: float | None = None, demand=None, demand_gain: float = 1.0,
+                 clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None):
+        from railmr_damper.velocity_estimator import VelocityEstimator
+        self.p = damper_params
+        self.dt = float(dt)
+        self.c_sky, self.tau, self.clip = float(c_sky), float(predict_s), bool(clip)
+        self.i_lo = damper_params.current_min_a
+        self.i_hi = min(damper_params.current_max_a, current_max_a or damper_params.current_max_a)
+        self.lp = math.exp(-2 * math.pi * current_lowpass_hz * dt) if current_lowpass_hz > 0 else 0.0
+        self.di = current_rate_a_per_s * dt if current_rate_a_per_s > 0 else math.inf
+        self.demand, self.demand_gain = demand, float(demand_gain)
+        self.clp = math.exp(-2 * math.pi * clip_lowpass_hz * dt) if clip_lowpass_hz > 0 else 0.0
+        self.roll_comp = float(roll_comp)
+        #: optional replica of the damper side's ANFIS inverse (an AnfisModel): the output
+        #: force is then chosen so that ANFIS(v, v1, v2, F, F_prev) returns the wanted current
+        self._anfis = None
+        if anfis is not None:
+            from railmr_damper.anfis import AnfisScalar
+            self._anfis = AnfisScalar(anfis)
+        self._A, self._B, self._C, self._D = drift_free_integrator(dt, leak_hz)
+        self._est = VelocityEstimator(estimator_params, dt)
+        # saturated-loop force per unit current table: F(I, |v|) = c1 (alpha(I) zb + c0(I)|v|)/(c0(I)+c1)
+        self._I = np.linspace(self.i_lo, self.i_hi, 121)
+        p = damper_params
+        self._c0 = (p.c0a_n_s_per_mm + p.c0b_n_s_per_mm_per_a * self._I) * 1000.0              # N s/m
+        self._c1 = p.c1_n_s_per_mm * 1000.0
+        alpha = p.alpha_a_n_per_mm + self._I * (p.alpha_b_n_per_mm_per_a + self._I * p.alpha_c_n_per_mm_per_a2)
+        self._fz = self._c1 * alpha * p.z_bound_mm / (self._c0 + self._c1)      # N, coulomb part
+        self._cv = self._c1 * self._c0 / (self._c0 + self._c1)                  # N s/m, viscous part
+        self.reset()
+
+    def reset(self) -> None:
+        self._s = np.zeros((2, self._A.shape[0]))
+        self._est.reset()
+        if self.demand is not None:
+            self.demand.reset()
+        from railmr_damper.bouc_wen import BoucWenState
+        self._z = [BoucWenState(), BoucWenState()]
+        self._v_prev = [0.0, 0.0]
+        self._i_prev = [self.i_lo, self.i_lo]   # current the damper side's model carries
+        self._started = False
+        self.current = np.full(2, self.i_lo)
+        self.demand_n = np.zeros(2)
+        self._vr_f = np.zeros(2)
+        self._vh = [[0.0, 0.0], [0.0, 0.0]]
+        self._fprev = [0.0, 0.0]
+
+    def current_for(self, force_n: float, speed_m_s: float) -> float:
+        f = self._fz + self._cv * abs(speed_m_s)
+        return float(np.interp(abs(force_n), f, self._I))
+
+    def observe_damper_side(self, current_a) -> None:
+        """The currents the damper side actually chose (optional; else assumed = ours)."""
+        self._i_prev = [float(c) for c in current_a]
+
+    def _anfis_force(self, j: int, v: float, i_want: float, f_model: float) -> float:
+        """Force in the eq-38 bounds for which the ANFIS replica returns ``i_want`` (bisection;
+        ANFIS is increasing in |F| on the damper's range), else the model force."""
+        from railmr_damper.bouc_wen import force
+        lo, hi = force(self.p, self._z[j], v, self.i_lo), force(self.p, self._z[j], v, self.i_hi)
+        h, fp, an = self._vh[j], self._fprev[j], self._anfis
+        g = lambda f: min(max(an((v, h[0], h[1], f, fp)), self.i_lo), self.i_hi) - i_want
+        ga, gb = g(lo), g(hi)
+        if ga * gb > 0:
+            return lo if abs(ga) < abs(gb) else hi
+        a, b = lo, hi
+        for _ in range(12):
+            m = 0.5 * (a + b)
+            gm = g(m)
+            if gm * ga > 0:
+                a, ga = m, gm
+            else:
+                b = m
+        return 0.5 * (a + b)
+
+    def step(self, accelerometers: np.ndarray) -> np.ndarray:
+        from railmr_damper.bouc_wen import advance, force
+        acc = np.asarray(accelerometers, dtype=float)
+        ab = acc[:2]
+        vb = self._s @ self._C + self._D * ab
+        self._s = self._s @ self._A.T + np.outer(ab, self._B)
+        vr = self._est.step(acc)                   # = the damper side's estimate (same filter)
+        arel = ab - acc[2:4]
+        vb_hat = vb + self.tau * ab
+        vr_hat = vr + self.tau * arel
+        self._vr_f = self.clp * self._vr_f + (1.0 - self.clp) * vr_hat
+        if self.demand is not None:
+            dem = self.demand_gain * np.asarray(self.demand.step(acc), dtype=float)
+        else:
+            dem = self.c_sky * vb_hat
+        self.demand_n = dem
+        out = np.zeros(2)
+        for j in range(2):
+            target = dem[j]
+            if self.clip and target * self._vr_f[j] <= 0.0:
+                target = 0.0
+            i_star = self.current_for(target, vr_hat[j])
+            i_f = self.lp * self.current[j] + (1.0 - self.lp) * i_star
+            i_new = min(max(i_f, self.current[j] - self.di), self.current[j] + self.di)
+            i_new = min(max(i_new, self.i_lo), self.i_hi)
+            self.current[j] = i_new
+            # the damper side's model state after this period's velocity (same equations)
+            v = min(max(float(vr[j]), -5.0), 5.0)
+            if self._started:
+                self._z[j] = advance(self.p, self._z[j], self._v_prev[j], v, self._i_prev[j], self.dt)
+            self._v_prev[j] = v
+            f = force(self.p, self._z[j], v, i_new)
+            if self._anfis is not None:
+                f = self._anfis_force(j, v, i_new, f)
+            out[j] = f
+            self._i_prev[j] = i_new
+            self._vh[j] = [v, self._vh[j][0]]
+            self._fprev[j] = f
+        self._started = True
+        return out

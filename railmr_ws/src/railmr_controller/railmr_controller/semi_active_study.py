@@ -1,0 +1,80 @@
+"""Semi-active study: RMS reductions against passive over seeds (docs/controller.md, issue 4).
+
+``python -m railmr_controller.semi_active_study [--seeds 1-20] [--duration S] [--procs 2]
+[names...]`` prints a markdown table of mean ± sd (over seeds) of the per-seed RMS
+reduction (%) of every DOF against the passive run of the same seed (positive = better).
+"""
+from __future__ import annotations
+
+import argparse
+from multiprocessing import Pool
+
+import numpy as np
+
+DEFAULT_NAMES = ("hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-shaped", "predictive-skyhook")
+
+
+def _mapping(duration_s=None):
+    from railmr_msgs_py.params import load_params_file
+    m = load_params_file()
+    if duration_s is not None:
+        m = dict(m)
+        m["simulation"] = dict(m["simulation"], duration_s=float(duration_s))
+    return m
+
+
+def reductions(name: str, seed: int, duration_s=None) -> dict:
+    """Per-DOF RMS reduction (%) of ``name`` against passive, one seed."""
+    from railmr_bringup.chains import build_chain
+    from railmr_bringup.engine import run
+    from railmr_bringup.results import metrics, reduction_pct
+    from railmr_plant.parameters import plant_params_from_mapping
+    m = _mapping(duration_s)
+    pp = plant_params_from_mapping(m)
+    base = metrics(run(pp, build_chain("passive", m), seed=seed).accelerations)["rms"]
+    return reduction_pct(metrics(run(pp, build_chain(name, m), seed=seed).accelerations)["rms"], base)
+
+
+def _job(args):
+    return args, reductions(*args)
+
+
+def study(names, seeds, duration_s=None, procs=2) -> dict:
+    from .registry import hinf_design
+    hinf_design(_mapping(duration_s), "paper")   # synthesise once before forking
+    jobs = [(n, s, duration_s) for n in names for s in seeds]
+    with Pool(procs) as p:
+        out = p.map(_job, jobs)
+    res: dict = {}
+    for (n, s, _), red in out:
+        res.setdefault(n, []).append(red)
+    return res
+
+
+def table(res: dict) -> str:
+    from railmr_plant.vehicle import DOF_NAMES
+    head = "| DOF | " + " | ".join(res) + " |\n|---|" + "---|" * len(res) + "\n"
+    rows = []
+    for k in DOF_NAMES:
+        cells = []
+        for n in res:
+            v = np.array([r[k] for r in res[n]])
+            cells.append(f"{v.mean():+.1f} ± {v.std(ddof=1) if v.size > 1 else 0:.1f}")
+        rows.append(f"| {k} | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("names", nargs="*", default=list(DEFAULT_NAMES))
+    ap.add_argument("--seeds", default="1-20")
+    ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--procs", type=int, default=2)
+    a = ap.parse_args(argv)
+    lo, _, hi = a.seeds.partition("-")
+    seeds = list(range(int(lo), int(hi or lo) + 1))
+    print(table(study(a.names, seeds, a.duration, a.procs)))
+
+
+if __name__ == "__main__":
+    main()
