@@ -26,6 +26,15 @@ class PlantDivergedError(RuntimeError):
     """The plant's state left its plausible range (above the critical speed, or a bad input)."""
 
 
+def _register() -> None:
+    # a diverged run is the user's to fix (speed above critical): the CLIs print one line
+    from railmr_msgs_py.errors import register_user_error
+    register_user_error(PlantDivergedError)
+
+
+_register()
+
+
 @dataclass(frozen=True)
 class DiscretePlant:
     """The discretised plant; ``step`` is pure (explicit state in, state out)."""
@@ -76,10 +85,11 @@ class DiscretePlant:
         """
         from scipy.signal import lfilter
 
-        lam, W = self._modal()
-        Winv = np.linalg.inv(W)
+        lam, W, Winv, weight = self._modal()
         G0, G1 = Winv @ self.Gamma_w0, Winv @ self.Gamma_w1
-        g = (w[:-1] @ (G0 - G1).T + w[1:] @ G1.T).T           # (34, n-1) modal forcing
+        A0, A1 = (G0 - G1).T, G1.T
+        # modal forcing, one row per kept eigenvalue (real products: w is real)
+        g = (w[:-1] @ A0.real + w[1:] @ A1.real + 1j * (w[:-1] @ A0.imag + w[1:] @ A1.imag)).T
         z0 = Winv @ state0
         n = w.shape[0]
         z = np.empty((lam.size, n), dtype=complex)
@@ -87,12 +97,24 @@ class DiscretePlant:
         for i, li in enumerate(lam):
             # z[k+1] = li z[k] + g[k]
             z[i, 1:], _ = lfilter([1.0], [1.0, -li], g[i], zi=[li * z0[i]])
-        return (W @ z).real.T
+        Ww = W * weight
+        return (Ww.real @ z.real - Ww.imag @ z.imag).T
 
     def _modal(self):
+        """Eigenvalues of Phi with one of each complex-conjugate pair kept (weight 2), real ones
+        with weight 1: x = Re(sum_i weight_i W_i z_i) needs half the complex work."""
         cache = self.__dict__.get("_modal_cache")
         if cache is None:
-            cache = np.linalg.eig(self.Phi)
+            lam, W = np.linalg.eig(self.Phi)
+            Winv = np.linalg.inv(W)
+            keep = lam.imag >= 0
+            # pair partners must be exact conjugates for the halving to be exact
+            if np.count_nonzero(lam.imag > 0) != np.count_nonzero(lam.imag < 0):
+                keep = np.ones_like(keep)
+            weight = np.where(lam[keep].imag > 0, 2.0, 1.0)
+            if keep.all():
+                weight = np.ones(lam.size)
+            cache = (lam[keep], W[:, keep], Winv[keep], weight)
             object.__setattr__(self, "_modal_cache", cache)
         return cache
 
