@@ -170,3 +170,48 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def bench(repeats: int = 3) -> list[str]:
+    """Markdown for BENCHMARKS.md (bench/run_benchmarks.py): lock-step 10 s of the semi-active
+    ``hinf`` chain (median of runs), real time over 60 s, sensor-to-current latency."""
+    import statistics
+
+    n = max(1, min(repeats, 3))
+    with tempfile.TemporaryDirectory() as d:
+        params = _params(Path(d), 0.0)
+        eng = _engine_steps_per_s(params, "hinf", 10.0)
+        lock = {}
+        for layout, compose in (("processes", False), ("composed", True)):
+            runs = [_launch(params, "hinf", 10.0, "lockstep", compose)["plant"] for _ in range(n)]
+            lock[layout] = (statistics.median(r["wall_s"] for r in runs),
+                            statistics.median(r["steps_per_s"] for r in runs))
+        rt = bench_realtime(params, "hinf", 60.0, 50 if os.geteuid() == 0 else 0)
+        lat = bench_latency(params, "hinf", 5000)
+    lines = ["## ROS 2 graph (issue 5)", "",
+             f"Semi-active `hinf` chain (H∞ + limiter + ANFIS + Bouc–Wen, 50 ms), 1 kHz. Lock-step: 10 s of "
+             f"simulated time, median of {n} runs per layout. In-process engine on the same chain: "
+             f"{eng:.0f} steps/s.", "",
+             "| lock-step layout | wall time for 10 s simulated | steps/s | × real time | goal ≥ 2× |",
+             "|---|---|---|---|---|"]
+    for layout, (wall, sps) in lock.items():
+        lines.append(f"| {layout} | {wall:.1f} s | {sps:.0f} | {10.0 / wall:.2f}× | "
+                     f"{'met' if 10.0 / wall >= 2 else 'not met'} |")
+    lines += ["", "Real time, 60 s at 1 kHz (deadline miss = a period whose damper forces had not arrived "
+              "in time, so the plant held the last ones):", "",
+              "| layout | steps | deadline-miss fraction | period error p50 / p99 / max (ms) | goal < 0.5 % |",
+              "|---|---|---|---|---|"]
+    for name, r in rt.items():
+        if not isinstance(r, dict):
+            continue
+        miss = r.get("deadline_miss_fraction")
+        lines.append(f"| {name} | {r.get('steps')} | {100 * miss:.2f} % | {r.get('period_error_ms.p50'):.3f} / "
+                     f"{r.get('period_error_ms.p99'):.3f} / {r.get('period_error_ms.max'):.1f} | "
+                     f"{'met' if miss is not None and miss < 0.005 else 'not met'} |")
+    lines += ["", f"Sensor-to-current latency ({lat['path']}; {lat['samples']} samples, real time): "
+              f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.1f} ms.", "",
+              "Where the time goes: per period the graph moves ~15 messages (21 deliveries, 5 of them "
+              "`/clock`); in one process each delivery costs ~35 µs of executor + callback; across "
+              "processes each of the 5 hops on the critical path adds a DDS wake-up (~0.15-0.3 ms) and 5 "
+              "processes share 2 cores (docs/ros_graph.md).", ""]
+    return lines

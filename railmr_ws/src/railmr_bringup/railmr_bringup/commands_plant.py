@@ -71,6 +71,9 @@ def register(sub) -> None:
     p.add_argument("--graph-duration", type=float, default=None, metavar="S",
                    help="simulated seconds of each graph run (default: params, 10 s)")
     p.add_argument("--compose", action="store_true", help="graph runs with all nodes in one process")
+    p.add_argument("--compare", default="", metavar="LIST",
+                   help="also compare these controllers in-process over the same seeds (Tables 3-4, "
+                        "Figs 17-22) and put the table into the reproduction doc")
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("track", help="generate track irregularities; PSD check and Figs 3-4")
@@ -236,11 +239,13 @@ def cmd_study(args) -> int:
     mapping, _ = load_run_params(args)
     out = Path(args.out)
     doc = Path(args.reproduction_doc) if args.reproduction_doc else None
-    cmd = "railmr study" + (f" --reproduction-doc {args.reproduction_doc}" if doc else "")
+    compare = [c.strip() for c in args.compare.split(",") if c.strip()]
+    cmd = "railmr study" + (f" --reproduction-doc {args.reproduction_doc}" if doc else "") + \
+        (f" --compare {','.join(compare)}" if compare else "") + (f" --graph '{args.graph}'" if args.graph != "passive,hinf" else "")
     graph = [c.strip() for c in args.graph.split(",") if c.strip()]
     study = run_study(mapping, out, list(range(1, args.seeds + 1)), doc_path=doc, command=cmd,
                       graph_controllers=graph, params_file=args.params, graph_duration=args.graph_duration,
-                      compose=args.compose)
+                      compose=args.compose, compare_controllers=compare)
     print(f"in-process passive tables: {out / 'report.md'}" + (f"; regenerated {doc}" if doc else ""))
     if "report" in study:
         print(f"report of the recorded ROS graph runs ({', '.join(graph)}): {study['report']['html']}")
