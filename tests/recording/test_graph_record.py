@@ -53,14 +53,18 @@ def test_recorded_run_parameters(graph_bags):
 
 
 def test_passive_run_recorded(graph_bags):
-    """The passive chain has no loop to pace its plant (it runs free with keep-last-100 writers), so
-    a recorder that falls behind can miss samples there (docs/recording.md); what is recorded is
-    right: every stamp on the grid, none twice, and (nearly) all of them."""
+    """The passive chain has no loop to pace its plant: it runs free, and while recording its
+    data writers keep every sample until the recorder has it (reliable KEEP_ALL), so nothing is
+    lost: every stamp on the grid, once."""
     bag, _js, _err = graph_bags["passive"]
     stamps, _ = _stamps(bag)
     assert set(stamps) >= {"/clock", "/railmr/plant/state", "/railmr/damper/piston"}
     assert "/railmr/damper/force" not in stamps
-    for topic in ("/clock", "/railmr/plant/state", "/railmr/damper/piston"):
+    grid = {j * 1_000_000 for j in range(N_SHORT)}
+    for topic in ("/railmr/plant/state", "/railmr/damper/piston", "/railmr/accel/carbody_front"):
         s = stamps[topic]
-        assert len(set(s)) == len(s) and set(s) <= {j * 1_000_000 for j in range(N_SHORT)}, topic
-        assert len(s) >= 0.9 * N_SHORT, topic
+        assert len(set(s)) == len(s) and set(s) == grid, topic
+    # /clock keeps its keep-last writer (every node's time source reads it best-effort): on the grid,
+    # once each, nearly all of them
+    s = stamps["/clock"]
+    assert len(set(s)) == len(s) and set(s) <= grid and len(s) >= 0.9 * N_SHORT

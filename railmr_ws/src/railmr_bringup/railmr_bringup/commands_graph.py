@@ -76,7 +76,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
             if args.json:
                 doc = result_json(result, launcher.mapping, cfg.mode)
                 doc["graph"] = {"mode": cfg.mode, "compose": cfg.compose, "connect_s": out.connect_s,
-                                "wall_s": out.wall_s, "plant": meta.get("status", {})}
+                                "wall_s": out.wall_s, "plant": meta.get("status", {}),
+                                "restarts": [{"node": r, "pid": pid, "how": how, "new_pid": npid}
+                                             for r, pid, how, npid in out.restarts]}
                 with open(args.json, "w") as fh:
                     json.dump(doc, fh, indent=2, default=_jsonable)
                 print(f"railmr launch: wrote {args.json}", file=sys.stderr)

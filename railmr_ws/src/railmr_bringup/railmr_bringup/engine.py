@@ -120,13 +120,30 @@ def run(params: PlantParams, chain: Chain, seed: int | None = None,
                      cross_level_rad=plant.track.cross_level[w0:w0 + n])
 
 
+def _check_diverged(plant: Plant, states: np.ndarray) -> None:
+    """The check :meth:`Plant.step` makes every period, on a whole precomputed trajectory."""
+    from railmr_plant.discrete import PlantDivergedError
+    q = np.abs(states[:, :states.shape[1] // 2])
+    bad = ~np.isfinite(states).all(axis=1) | (np.nan_to_num(q, nan=np.inf).max(axis=1) > plant.divergence_limit)
+    if bad.any():
+        j = int(np.argmax(bad))
+        try:
+            plant.discrete.check_finite(states[j], plant.divergence_limit)
+        except PlantDivergedError as exc:
+            t = (j - plant.n_warmup + 1) * plant.dt
+            raise PlantDivergedError(str(exc).replace(
+                "plant diverged:", f"plant diverged at t = {t:.3f} s ({plant.speed_m_s * 3.6:g} km/h):", 1)) from None
+
+
 def _run_passive(plant: Plant, chain: Chain) -> RunResult:
     """Passive vehicle: no force input, so the loop is one matrix product per period.
 
     The same linear recursion as stepping :class:`Plant` with zero forces (modal form, equal to rounding).
     """
     n, w0 = plant.n_steps, plant.n_warmup
-    states = plant.discrete.free_response(plant.state, plant.track.w[:w0 + n])[w0:]
+    states = plant.discrete.free_response(plant.state, plant.track.w[:w0 + n])
+    _check_diverged(plant, states)
+    states = states[w0:]
     w = plant.track.w[w0:w0 + n]
     acc = plant.discrete.accelerations(states, np.zeros((n, 2)), w)
     nd = acc.shape[1]

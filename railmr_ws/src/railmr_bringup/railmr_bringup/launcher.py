@@ -16,6 +16,11 @@
 4. the launcher supervises: the plant exiting 0 ends the run; any other exit is a death,
    reported by node name (exit status 1); Ctrl-C / SIGTERM or the end of ``--duration``
    (graphs without a plant) stop everything: SIGINT, then SIGTERM, then SIGKILL.
+   A role listed in ``reliability.restart_nodes`` of the params file is restarted instead
+   (same command line, after ``reliability.restart_delay_s``, at most
+   ``reliability.max_restarts`` times); meanwhile the dampers' watchdogs hold the fail-safe
+   current and the plant and recorder keep running. The plant diverging (above the
+   critical speed, exit status 3) is reported with the plant's own message.
 
 Also the entry point ``railmr_graph_composed`` (:func:`composed_main`).
 """
@@ -37,6 +42,7 @@ import numpy as np
 
 from railmr_msgs_py import topics as T
 from railmr_msgs_py.errors import RailmrUserError
+from railmr_msgs_py.reliability import EXIT_DIVERGED
 from railmr_msgs_py.params import ParameterError, load_params_file
 
 #: role -> (console script, "module:Class")
@@ -79,6 +85,7 @@ class LaunchOutcome:
     diagnostics: dict = field(default_factory=dict)   # role -> last status key/values
     connect_s: float | None = None
     wall_s: float | None = None
+    restarts: list = field(default_factory=list)      # (role, old pid, how it died, new pid)
 
 
 def _log(msg: str) -> None:
@@ -109,6 +116,8 @@ def validate(cfg: LaunchConfig):
     plant_params = plant_params_from_mapping(mapping)
     period_ns(plant_params.simulation.control_period_s)
     chain = build_chain(cfg.controller or DEFAULT_CHAIN, mapping, plant_params.simulation.seed)
+    from railmr_msgs_py.reliability import damper_current_limits, reliability_params_from_mapping
+    reliability_params_from_mapping(mapping, current_limits=damper_current_limits(mapping))
     # the nodes read the file through rcl's parser: it must accept it too
     from rclpy.parameter import parameter_dict_from_yaml_file
     path = cfg.params_file or str(_default_params_file())
@@ -156,6 +165,8 @@ class Launcher:
         self.pid_role: dict[int, str] = {}
         self.ready: set[str] = set()
         self.diagnostics: dict[str, dict] = {}
+        self.diag_messages: dict[str, tuple[int, str]] = {}   # role -> (level, message)
+        self.restarts: list = []
         self.tmpdir = None
         self.result_file = None
         self._stop = False
@@ -216,6 +227,8 @@ class Launcher:
         from railmr_msgs_py.node_runtime import set_ros_defaults
         set_ros_defaults()
         self.mapping, self.chain = validate(cfg)
+        from railmr_msgs_py.reliability import reliability_params_from_mapping
+        self.rel = reliability_params_from_mapping(self.mapping)
         roles = list(cfg.nodes) if cfg.nodes else default_roles(self.chain)
         unknown = [r for r in roles if r not in NODES and r not in EXTRA_NODES]
         if unknown:
@@ -249,12 +262,9 @@ class Launcher:
         try:
             env = dict(os.environ)
             for name, cmd in cmds.items():
-                stdout = subprocess.DEVNULL if cfg.quiet_nodes else None
-                proc = subprocess.Popen(cmd, env=env, preexec_fn=_pdeathsig, stdout=stdout,
-                                        start_new_session=True)
-                self.procs[name] = proc
-                self.pid_role[proc.pid] = name
-                _log(f"started {name} (pid {proc.pid})")
+                self._start(name, cmd, env)
+            restart_roles = set(self.rel.restart_roles) if not cfg.compose else set()
+            restart_count: dict[str, int] = {}
             expect = set(roles)
             connected_at = None
             while outcome is None:
@@ -269,6 +279,22 @@ class Launcher:
                         continue
                     if has_plant and rc == 0 and self._is_plant(name):
                         outcome = LaunchOutcome(0, True, "run finished")
+                    elif self._is_plant(name) and rc == EXIT_DIVERGED:
+                        why = self.diag_messages.get(T.PLANT, (0, ""))[1] or "plant diverged"
+                        outcome = LaunchOutcome(1, False, f"node '{name}' (pid {proc.pid}) stopped: {why}")
+                    elif (name in restart_roles and not self._stop
+                          and restart_count.get(name, 0) < self.rel.max_restarts):
+                        restart_count[name] = restart_count.get(name, 0) + 1
+                        how = _describe_rc(rc)
+                        _log(f"node '{name}' (pid {proc.pid}) died ({how}); restarting it "
+                             f"({restart_count[name]}/{self.rel.max_restarts})")
+                        self.ready.discard(name)
+                        end = time.monotonic() + self.rel.restart_delay_s
+                        while time.monotonic() < end:
+                            ex.spin_once(timeout_sec=0.02)
+                        new = self._start(name, cmds[name], env)
+                        self.restarts.append((name, proc.pid, how, new.pid))
+                        break
                     else:
                         outcome = LaunchOutcome(1, False, f"node '{name}' (pid {proc.pid}) died "
                                                 f"({_describe_rc(rc)})")
@@ -296,6 +322,10 @@ class Launcher:
             outcome.connect_s = None if connected_at is None else connected_at - t0
             outcome.wall_s = time.monotonic() - t0
             outcome.diagnostics = self.diagnostics
+            outcome.restarts = list(self.restarts)
+            if self.restarts:
+                outcome.message += f" ({len(self.restarts)} node restart(s): " + ", ".join(
+                    f"{r} {how}" for r, _, how, _ in self.restarts) + ")"
             outcome.result_file = self.result_file if outcome.finished else None
             return outcome
         finally:
@@ -306,6 +336,14 @@ class Launcher:
             rclpy.shutdown(context=ctx)
             for s, h in old.items():
                 signal.signal(s, h)
+
+    def _start(self, name: str, cmd: list[str], env: dict) -> subprocess.Popen:
+        stdout = subprocess.DEVNULL if self.cfg.quiet_nodes else None
+        proc = subprocess.Popen(cmd, env=env, preexec_fn=_pdeathsig, stdout=stdout, start_new_session=True)
+        self.procs[name] = proc
+        self.pid_role[proc.pid] = name
+        _log(f"started {name} (pid {proc.pid})")
+        return proc
 
     def _is_plant(self, name: str) -> bool:
         return name == T.PLANT or name == "composed"
@@ -330,7 +368,10 @@ class Launcher:
     def _on_diag(self, msg) -> None:
         for st in msg.status:
             if st.name.startswith("railmr/"):
-                self.diagnostics[st.name[len("railmr/"):]] = {kv.key: kv.value for kv in st.values}
+                role = st.name[len("railmr/"):]
+                self.diagnostics[role] = {kv.key: kv.value for kv in st.values}
+                level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+                self.diag_messages[role] = (level, st.message)
 
     def _stop_all(self) -> list[str]:
         """SIGINT, then SIGTERM, then SIGKILL; returns what did not stop cleanly."""

@@ -4,6 +4,8 @@ Takes ``chain.system_controller`` from :func:`railmr_bringup.chains.build_chain`
 H-infinity controller, or any controller of the registry, by ``graph.controller``); it holds
 no control law of its own. The four accelerometers of one sample (same stamp) are
 collected, the controller is stepped once, and the active forces go out with that stamp.
+Garbage in (not decodable, NaN / Inf, beyond ``reliability.max_abs_accel_m_s2``, duplicated
+or out-of-order stamps) is rejected and counted before it reaches the controller.
 """
 from __future__ import annotations
 
@@ -29,13 +31,19 @@ class SystemControllerNode(GraphNode):
                                        T.ACTIVE_FORCE)
         self.writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("effort",))
         self.collector = StampCollector(4)
+        self._stamp_guards = [self.stamp_guard() for _ in T.ACCEL_DELAYED_TOPICS]
+        self.accel_limit = self.reliability.max_abs_accel_m_s2
         for i, t in enumerate(T.ACCEL_DELAYED_TOPICS):
-            self.require_input(self.create_subscription(t.msg, t.name, self._make_cb(i), qos, raw=True))
-        self.counters.update(steps=0)
+            self.require_input(self.create_subscription(t.msg, t.name, self.guarded(self._make_cb(i)), qos, raw=True))
+        self.counters.update(steps=0, inputs_rejected=0)
 
     def _make_cb(self, i: int):
+        guard = self._stamp_guards[i]
+
         def cb(data: bytes):
             ns, y = decode_imu(data)
+            if not self.admit(guard, ns, (y,), self.accel_limit):
+                return              # garbage in: rejected and counted (issue 7)
             vals = self.collector.put(ns, i, y)
             if vals is not None:
                 self._step(ns, np.array(vals))

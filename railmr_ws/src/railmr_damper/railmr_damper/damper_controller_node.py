@@ -9,16 +9,41 @@ layout) and, for monitoring, the desired force and velocity estimate.
 
 In real time it also measures sensor-to-command latency (ROS now - sample stamp) into
 ``/diagnostics``.
+
+Reliability (issue 7, ``reliability`` section of the params file):
+
+* **Garbage in.** Every input is checked before it reaches the core: not decodable, wrong
+  shape / names, NaN / Inf, absurd (``max_abs_accel_m_s2``, ``max_abs_force_n``), a
+  duplicated or out-of-order stamp, or a stamp more than ``max_stamp_lead_s`` ahead of the
+  node's clock: rejected and counted (``inputs_rejected`` + the reason). The current that
+  leaves the node is always finite and, for a real damper chain, inside
+  ``[damper.current_min_a, damper.current_max_a]`` (a last guard after the core).
+* **Watchdog.** Once the first sample has been processed, if no complete fresh sample
+  arrives for ``sensor_timeout_s`` (measured in the stamps' time base: the node clock minus
+  the newest processed stamp in lock-step, i.e. sim time; in real time the time since the
+  newest complete sample arrived, so a bench whose clock is offset is not penalised), the
+  node commands ``failsafe_current_a`` on both dampers, one command per control period on
+  the samples' grid (the first within one period of the timeout), and reports ERROR on
+  ``/diagnostics``. In lock-step a sample older than the timeout (sim time) when it arrives
+  is rejected as stale. When fresh
+  samples return, normal control resumes (a sample whose stamp is not newer than the last
+  fail-safe command is computed but not published, so commands stay in stamp order).
+  In lock-step the timeout is at least ``actuation_delay + 2`` periods: a healthy
+  lock-step graph cannot lag that much, so the watchdog never fires there.
 """
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 
+from railmr_msgs_py import reliability as R
 from railmr_msgs_py import topics as T
-from railmr_msgs_py.convert import JointStateEncoder, decode_imu, decode_joint_state, encode_current, joint_field
+from railmr_msgs_py.convert import (JointStateEncoder, decode_imu, decode_joint_state, encode_current, joint_field,
+                                    period_ns)
 from railmr_msgs_py.node_runtime import GraphNode, StampCollector, main as run_main
+from railmr_msgs_py.params import section
 
 
 class DamperControllerNode(GraphNode):
@@ -26,9 +51,22 @@ class DamperControllerNode(GraphNode):
 
     def __init__(self, **kw):
         super().__init__(**kw)
-        self.controller = self.build_chain().damper_controller
+        chain = self.build_chain()
+        self.controller = chain.damper_controller
         if self.controller is not None:
             self.controller.reset()
+        mapping = self.params_mapping()
+        self.dt_ns = period_ns(float(section(mapping, "simulation")["control_period_s"]))
+        rel = self.reliability
+        # the last guard on the output: a real damper's current range (the test chain's are unbounded)
+        limits = R.damper_current_limits(mapping)
+        self.current_limits = None if chain.info.get("test_chain") or limits is None else limits
+        self.failsafe = np.full(2, float(rel.failsafe_current_a))
+        timeout_ns = int(round(rel.sensor_timeout_s * 1e9))
+        if self.lockstep:
+            timeout_ns = max(timeout_ns, (int(chain.actuation_delay_steps) + 2) * self.dt_ns)
+        self.timeout_ns = timeout_ns
+        self.accel_limit, self.force_limit = rel.max_abs_accel_m_s2, rel.max_abs_force_n
         self.measure_latency = not self.lockstep
         qos = T.qos(T.DATA)
         self.cur_pub = self.require_output(self.create_publisher(T.CURRENT_COMMAND.msg, T.CURRENT_COMMAND.name, qos),
@@ -36,24 +74,44 @@ class DamperControllerNode(GraphNode):
         self.des_pub = self.create_publisher(T.DESIRED_FORCE.msg, T.DESIRED_FORCE.name, qos)
         self.des_w = JointStateEncoder(T.DESIRED_FORCE.frame_id, ("effort", "velocity"))
         self.collector = StampCollector(5)
+        self._stamp_guards = [self.stamp_guard() for _ in range(5)]
         for i, t in enumerate(T.ACCEL_DELAYED_TOPICS):
-            self.require_input(self.create_subscription(t.msg, t.name, self._make_cb(i), qos, raw=True))
-        self.require_input(self.create_subscription(T.ACTIVE_FORCE.msg, T.ACTIVE_FORCE.name, self._on_force, qos, raw=True))
-        self.counters.update(steps=0)
+            self.require_input(self.create_subscription(t.msg, t.name, self.guarded(self._make_cb(i)), qos, raw=True))
+        self.require_input(self.create_subscription(T.ACTIVE_FORCE.msg, T.ACTIVE_FORCE.name,
+                                                    self.guarded(self._on_force), qos, raw=True))
+        # watchdog state
+        self.last_fresh_ns: int | None = None       # stamp of the newest processed sample
+        self.last_fresh_mono: int | None = None     # monotonic ns that stamp corresponds to (real time)
+        self.last_pub_ns: int | None = None         # stamp of the newest command published
+        self.in_failsafe = False
+        self.counters.update(steps=0, inputs_rejected=0, watchdog_trips=0, failsafe_commands=0,
+                             commands_superseded=0, outputs_clamped=0)
+        self.get_logger().info(f"watchdog: sensor timeout {self.timeout_ns * 1e-9:g} s, "
+                               f"fail-safe current {rel.failsafe_current_a:g} A")
 
+    # ----------------------------------------------------------------- inputs
     def _make_cb(self, i: int):
+        guard = self._stamp_guards[i]
+
         def cb(data: bytes):
             ns, y = decode_imu(data)
-            self._put(ns, i, y)
+            if self.admit(guard, ns, (y,), self.accel_limit):
+                self._put(ns, i, y)
         return cb
 
     def _on_force(self, data: bytes) -> None:
         decoded = decode_joint_state(data)
-        self._put(decoded[0], 4, joint_field(decoded, "effort"))
+        fa = joint_field(decoded, "effort")
+        if self.admit(self._stamp_guards[4], decoded[0], fa, self.force_limit):
+            self._put(decoded[0], 4, fa)
 
     def _put(self, ns: int, slot: int, value) -> None:
         vals = self.collector.put(ns, slot, value)
         if vals is None:
+            return
+        now = self.now_ns()
+        if self.lockstep and self.last_fresh_ns is not None and now - ns > self.timeout_ns:
+            self.reject(R.REJECT_STALE)          # sim time has moved on: too late to be used for control
             return
         acc, fa = np.array(vals[:4]), vals[4]
         if self.controller is not None:
@@ -61,14 +119,77 @@ class DamperControllerNode(GraphNode):
             cur, fd, ve = cmd.current_a, cmd.desired_force_n, cmd.velocity_estimate_m_s
         else:                       # the engine's convention: the actuator gets the force itself
             cur, fd, ve = fa, fa, np.zeros(2)
-        self.cur_pub.publish(encode_current(ns, cur))
-        self.des_pub.publish(self.des_w.encode(ns, fd, ve))
+        cur = self._safe(cur)
+        self.last_fresh_ns = ns
+        self.last_fresh_mono = time.monotonic_ns()
+        if self.in_failsafe:
+            self.in_failsafe = False
+            self.set_fault("")
+        if self.last_pub_ns is not None and ns <= self.last_pub_ns:
+            self.count("commands_superseded")    # a fail-safe command already went out for this stamp
+        else:
+            self._publish(ns, cur)
+            self.des_pub.publish(self.des_w.encode(ns, fd, ve))
         self.count("steps")
         if self.measure_latency:
-            self.timing("sensor_to_command").add((self.get_clock().now().nanoseconds - ns) * 1e-9)
+            self.timing("sensor_to_command").add((now - ns) * 1e-9)
+
+    def _safe(self, cur) -> np.ndarray:
+        """Last guard: finite, and inside the damper's current range (real damper chains)."""
+        c = np.asarray(cur, dtype=float)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            self.count("outputs_clamped")
+            return self.failsafe.copy()
+        if self.current_limits is not None:
+            lo, hi = self.current_limits
+            if c.min() < lo or c.max() > hi:
+                self.count("outputs_clamped")
+                c = np.clip(c, lo, hi)
+        return c
+
+    def _publish(self, ns: int, cur) -> None:
+        self.cur_pub.publish(encode_current(ns, cur))
+        self.last_pub_ns = ns
+
+    # ----------------------------------------------------------------- watchdog
+    def _watch(self) -> None:
+        if self.last_fresh_ns is None or not self.ready:
+            return
+        if self.lockstep:
+            age = self.now_ns() - self.last_fresh_ns
+        else:
+            age = time.monotonic_ns() - self.last_fresh_mono
+        if age <= self.timeout_ns:
+            return
+        if not self.in_failsafe:
+            self.in_failsafe = True
+            self.count("watchdog_trips")
+            self.set_fault(f"sensor inputs stale for {age * 1e-9:.3f} s (> {self.timeout_ns * 1e-9:g} s): "
+                           f"fail-safe current {self.failsafe[0]:g} A")
+        # one fail-safe command per control period, on the samples' grid
+        m = age // self.dt_ns
+        ns = self.last_fresh_ns + m * self.dt_ns
+        if self.last_pub_ns is None or ns > self.last_pub_ns:
+            self._publish(ns, self.failsafe)
+            self.count("failsafe_commands")
+
+    def next_wake_ns(self):
+        if self.last_fresh_ns is None or not self.ready:
+            return None
+        mono = time.monotonic_ns()
+        if self.lockstep:                       # sim time: look again soon while waiting for a sample
+            return mono + 2 * self.dt_ns
+        if self.in_failsafe:
+            return mono + self.dt_ns
+        return self.last_fresh_mono + self.timeout_ns + 1
+
+    def poll(self) -> None:
+        super().poll()
+        self._watch()
 
     def status(self) -> dict:
-        return {**super().status(), "incomplete_samples_dropped": self.collector.dropped}
+        return {**super().status(), "incomplete_samples_dropped": self.collector.dropped,
+                "failsafe": self.in_failsafe}
 
 
 def main(argv=None) -> int:

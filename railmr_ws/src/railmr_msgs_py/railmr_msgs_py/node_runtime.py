@@ -38,8 +38,13 @@ from std_msgs.msg import String
 from . import topics as T
 from .errors import is_user_error
 from .params import ParameterError
+from . import reliability as R
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
+EXIT_DIVERGED = R.EXIT_DIVERGED
+#: errors a malformed (but delivered) message can raise while being decoded / checked
+DECODE_ERRORS = (ValueError, IndexError, KeyError, TypeError, OverflowError, UnicodeDecodeError,
+                 __import__("struct").error)
 GRAPH_DEFAULTS = {
     "graph.controller": "",          # '' = railmr_bringup.chains.DEFAULT_CHAIN
     "graph.mode": LOCKSTEP,
@@ -173,6 +178,8 @@ class GraphNode(Node):
         self.counters: dict[str, int] = {}
         self.timings: dict[str, Stats] = {}
         self.t_created = time.monotonic()
+        self.fault: str = ""                 # non-empty: reported as ERROR on /diagnostics
+        self._reliability = None
 
     # --- parameters
     def graph(self, key: str):
@@ -196,6 +203,62 @@ class GraphNode(Node):
         seed = mapping.get("simulation", {}).get("seed")
         self.chain_name = name
         return build_chain(name, mapping, seed)
+
+    @property
+    def reliability(self) -> "R.ReliabilityParams":
+        """The ``reliability`` section (watchdogs, fail-safe current, input limits)."""
+        if self._reliability is None:
+            m = self.params_mapping()
+            self._reliability = R.reliability_params_from_mapping(m, current_limits=R.damper_current_limits(m))
+        return self._reliability
+
+    # --- input validation (issue 7): garbage in is rejected and counted, never raised
+    def reject(self, key: str) -> None:
+        self.count(key)
+        self.count("inputs_rejected")
+
+    def guarded(self, cb):
+        """Wrap a raw-subscription callback: a message that cannot be decoded is counted, not raised."""
+        def wrapper(data):
+            try:
+                cb(data)
+            except DECODE_ERRORS:
+                self.reject(R.REJECT_MALFORMED)
+        return wrapper
+
+    def now_ns(self) -> int:
+        """This node's clock (sim time in lock-step, system time in real time), ns."""
+        return self.get_clock().now().nanoseconds
+
+    def guard_clock_ns(self) -> int | None:
+        """The clock the stamp-lead check compares with; None (no check) in lock-step while no
+        ``/clock`` has been received (e.g. an open-loop replay that publishes stamps only)."""
+        now = self.now_ns()
+        return None if now == 0 and self.lockstep else now
+
+    def stamp_guard(self) -> "R.StampGuard":
+        return R.StampGuard(int(self.reliability.max_stamp_lead_s * 1e9))
+
+    def admit(self, guard: "R.StampGuard", ns: int, values, limit: float) -> bool:
+        """Stamp order / lead and value checks of one input sample; counts and returns False on reject."""
+        why = guard.check(ns, self.guard_clock_ns())
+        if why is None:
+            why = R.check_values(values, limit)
+        if why is not None:
+            self.reject(why)
+            return False
+        guard.accept(ns)
+        return True
+
+    def set_fault(self, text: str) -> None:
+        """Enter (text) or leave ('') the fault state; the change goes to /diagnostics at once."""
+        if text != self.fault:
+            if text:
+                self.get_logger().error(text)
+            else:
+                self.get_logger().info(f"recovered from: {self.fault}")
+            self.fault = text
+            self.publish_diagnostics()
 
     @property
     def lockstep(self) -> bool:
@@ -267,8 +330,9 @@ class GraphNode(Node):
     def publish_diagnostics(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=bytes([self.diagnostic_level()]), name=f"railmr/{self.role}",
-                              message="ready" if self._ready_sent else "waiting for connections",
+        level = 2 if self.fault else self.diagnostic_level()
+        text = self.fault or ("ready" if self._ready_sent else "waiting for connections")
+        st = DiagnosticStatus(level=bytes([level]), name=f"railmr/{self.role}", message=text,
                               hardware_id=self.get_fully_qualified_name())
         st.values = [KeyValue(key=k, value=str(v)) for k, v in self.status().items()]
         msg.status = [st]
@@ -278,6 +342,13 @@ class GraphNode(Node):
         self.publish_diagnostics()
         self.exit_code = code
         self.done = True
+
+    #: after ``done``, :func:`spin` keeps delivering until :meth:`linger_done` (at most this long)
+    max_linger_s = 0.0
+
+    def linger_done(self) -> bool:
+        """True once this node's last messages no longer need the process alive."""
+        return True
 
 
 
@@ -325,9 +396,14 @@ def spin(nodes: Sequence, *, executor=None, max_idle_s: float = 0.05, linger_s: 
                         n.poll()
                 if all(n.done for n in nodes) or any(n.done and n.ends_run for n in nodes):
                     break
-        # let the last messages (final diagnostics, results) go out to the subscribers
-        end = time.monotonic() + linger_s
-        while time.monotonic() < end and not _Stop.requested:
+        # let the last messages (final diagnostics, results) go out to the subscribers; a node
+        # whose readers may still lag (the recorder) holds the process until they have them
+        start = time.monotonic()
+        end, hold_end = start + linger_s, start + max([linger_s] + [n.max_linger_s for n in nodes])
+        while not _Stop.requested:
+            now = time.monotonic()
+            if now >= end and (now >= hold_end or all(n.linger_done() for n in nodes)):
+                break
             ex.spin_once(timeout_sec=0.02)
     finally:
         for n in nodes:

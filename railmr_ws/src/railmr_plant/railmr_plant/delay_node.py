@@ -7,6 +7,10 @@ On the lock-step grid that is exactly the engine's zero-primed FIFO: at step ``k
 controllers see the accelerometers of ``k - d``. Works in sim time (lock-step) and wall
 time (real time / hardware in the loop) alike, since only stamps are compared; nothing
 sleeps. The delay lives on the topics ``/railmr/accel_delayed/*``.
+
+Garbage in (issue 7): a sample that is not decodable, not finite, absurd
+(``reliability.max_abs_accel_m_s2``), duplicated / out of order, or stamped too far in the
+future is not relayed and is counted (``inputs_rejected`` and its reason on ``/diagnostics``).
 """
 from __future__ import annotations
 
@@ -30,16 +34,20 @@ class SensorDelayNode(GraphNode):
         qos = T.qos(T.DATA)
         self.pubs = [self.require_output(self.create_publisher(t.msg, t.name, qos), t) for t in T.ACCEL_DELAYED_TOPICS]
         self.writers = [ImuEncoder(t.frame_id) for t in T.ACCEL_DELAYED_TOPICS]
+        self._stamp_guards = [self.stamp_guard() for _ in T.ACCEL_TOPICS]
+        self.accel_limit = self.reliability.max_abs_accel_m_s2
         for i, t in enumerate(T.ACCEL_TOPICS):
-            self.require_input(self.create_subscription(t.msg, t.name, self._make_cb(i), qos, raw=True))
-        self.counters.update(relayed=0)
+            self.require_input(self.create_subscription(t.msg, t.name, self.guarded(self._make_cb(i)), qos, raw=True))
+        self.counters.update(relayed=0, inputs_rejected=0)
         self.get_logger().info(f"sensing delay {self.delay_steps} periods ({self.delay_steps * dt_ns * 1e-6:g} ms)")
 
     def _make_cb(self, i: int):
-        delay, pub, w = self.delays[i], self.pubs[i], self.writers[i]
+        delay, pub, w, guard = self.delays[i], self.pubs[i], self.writers[i], self._stamp_guards[i]
 
         def cb(data: bytes):
             ns, y = decode_imu(data)
+            if not self.admit(guard, ns, (y,), self.accel_limit):
+                return                  # garbage (NaN, absurd, duplicate / out-of-order stamp): not relayed
             v = delay.push(ns, y)
             pub.publish(w.encode(ns, 0.0 if v is None else v))
             if i == 0:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discrete import DiscretePlant, discretise
+from .discrete import DiscretePlant, PlantDivergedError, discretise
 from .parameters import PlantParams
 from .track import TrackInputs, generate_track
 from .vehicle import N_DOF, accelerometer_matrix, build_matrices, state_space
@@ -96,4 +96,8 @@ class Plant:
         self.state = self.discrete.Phi @ self.state + self.discrete.Gamma_u @ u + self._forcing[self._row()]
         self.last_force = u
         self.k += 1
-        self.discrete.check_finite(self.state, self.divergence_limit)
+        try:
+            self.discrete.check_finite(self.state, self.divergence_limit)
+        except PlantDivergedError as exc:
+            raise PlantDivergedError(str(exc).replace(
+                "plant diverged:", f"plant diverged at t = {self.time_s:.3f} s ({self.speed_m_s * 3.6:g} km/h):", 1)) from None

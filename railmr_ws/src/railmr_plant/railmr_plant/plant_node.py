@@ -15,6 +15,13 @@ truth and (lock-step) ``/clock``; applies the damper forces it receives.
 With ``graph.result_file`` set, the samples it published (t >= 0) and the forces it
 applied are written there (``.npz``) when the run ends; ``railmr launch --json`` turns
 that into the run's result JSON.
+
+Reliability (issue 7): damper forces that are not decodable, NaN / Inf, beyond
+``reliability.max_abs_force_n`` or (real time) duplicated / out of order are rejected and
+counted; the plant holds the last good force instead. Above the critical (hunting) speed
+the vehicle diverges: :class:`railmr_plant.discrete.PlantDivergedError` stops the run with
+one clear error line (and ERROR on ``/diagnostics``), exit status
+:data:`railmr_msgs_py.node_runtime.EXIT_DIVERGED` (3), never a NaN on a topic.
 """
 from __future__ import annotations
 
@@ -30,7 +37,9 @@ from std_msgs.msg import String
 from railmr_msgs_py import topics as T
 from railmr_msgs_py.convert import (ImuEncoder, JointStateEncoder, StateWriter, decode_joint_state, joint_field,
                                     period_ns, set_stamp)
-from railmr_msgs_py.node_runtime import GraphNode, main as run_main
+from railmr_msgs_py import reliability as R
+from railmr_msgs_py.node_runtime import EXIT_DIVERGED, GraphNode, main as run_main
+from railmr_plant.discrete import PlantDivergedError
 from railmr_plant.parameters import plant_params_from_mapping
 from railmr_plant.plant import Plant
 from railmr_plant.vehicle import DOF_NAMES, N_DOF
@@ -51,8 +60,21 @@ class PlantNode(GraphNode):
         self.dt_ns = period_ns(self.plant.dt)
         qos = T.qos(T.DATA)
         roles = self.graph("roles") or [self.role]
+        if T.RECORDER in roles:
+            # recording: keep every sample until the readers have acknowledged it (reliable
+            # KEEP_ALL writers block instead of overwriting), so a recorder that lags behind a
+            # free-running passive plant loses nothing; history is not part of QoS matching
+            from rclpy.qos import HistoryPolicy
+            qos.history = HistoryPolicy.KEEP_ALL
         self.wait_roles = set(roles) - {self.role}
         self.seen_roles: set[str] = set()
+        # With a recorder in the graph, the plant outlives its last period until the recorder
+        # reports it has caught up: samples not yet delivered would die with this process.
+        self._recorder_caught_up = T.RECORDER not in roles
+        if not self._recorder_caught_up:
+            self.max_linger_s = 15.0
+            self.create_subscription(T.DIAGNOSTICS.msg, T.DIAGNOSTICS.name, self._on_diagnostics,
+                                     T.qos(T.DIAG))
         self.create_subscription(String, T.READY.name, self._on_ready_msg, T.ready_sub_qos())
         # the closed loop needs its consumers matched; a passive run has no loop to wait for
         need = self.require_output if self.semi_active else (lambda pub, _topic: pub)
@@ -66,9 +88,11 @@ class PlantNode(GraphNode):
             self.state_w = StateWriter(DOF_NAMES, T.PLANT_STATE.frame_id)
         self.clock_pub = self.create_publisher(Clock, T.CLOCK_TOPIC.name, T.qos(T.CLOCK)) if lock else None
         self.clock_msg = Clock()
+        self.force_guard = self.stamp_guard()
+        self.force_limit = self.reliability.max_abs_force_n
         if self.semi_active:
             self.require_input(self.create_subscription(T.DAMPER_FORCE.msg, T.DAMPER_FORCE.name,
-                                                        self._on_force, qos, raw=True))
+                                                        self.guarded(self._on_force), qos, raw=True))
         n = self.plant.n_steps
         self.rec = {"accelerations": np.zeros((n, N_DOF)), "accelerometers": np.zeros((n, 4)),
                     "piston_displacement_m": np.zeros((n, 2)), "piston_velocity_m_s": np.zeros((n, 2)),
@@ -81,7 +105,7 @@ class PlantNode(GraphNode):
         self.next_tick = None
         self.last_tick = None
         self.wall_start = self.wall_end = None
-        self.counters.update(steps=0, forces_missing=0, forces_late=0, ticks_late=0, resyncs=0)
+        self.counters.update(steps=0, forces_missing=0, forces_late=0, ticks_late=0, resyncs=0, inputs_rejected=0)
         self.get_logger().info(
             f"{self.graph('mode')} plant, chain {self.chain_name!r}, seed {self.params.simulation.seed}, "
             f"{n} periods of {self.plant.dt * 1e3:g} ms, waiting for {sorted(self.wait_roles) or 'nobody'}")
@@ -142,7 +166,11 @@ class PlantNode(GraphNode):
         p = self.plant
         if p.k >= 0:
             self.rec["damper_force_n"][p.k] = force
-        p.step(force)
+        try:
+            p.step(force)
+        except PlantDivergedError as exc:
+            self._diverged(exc)
+            return
         self.count("steps")
         if p.finished:
             self._finish_run()
@@ -151,6 +179,10 @@ class PlantNode(GraphNode):
     def _on_force(self, data: bytes) -> None:
         decoded = decode_joint_state(data)
         ns, force = decoded[0], joint_field(decoded, "effort")
+        why = R.check_values(force, self.force_limit)
+        if why is not None:
+            self.reject(why)                    # the plant holds the last good force
+            return
         if self.lockstep:
             if ns != self.expect_ns or self.done:
                 self.count("forces_unexpected")
@@ -162,6 +194,8 @@ class PlantNode(GraphNode):
             if self.expect_ns is not None and ns < self.expect_ns:
                 self.count("forces_late")       # its tick has passed: it was held instead
                 return
+            if not self.admit(self.force_guard, ns, force, self.force_limit):
+                return                          # duplicated / out-of-order / far-future stamp
             self.rt_forces[ns] = force
 
     # ----------------------------------------------------------------- loop hooks
@@ -230,6 +264,27 @@ class PlantNode(GraphNode):
     def diagnostic_level(self) -> int:
         st = self.status()
         return 1 if st.get("deadline_miss_fraction", 0.0) > 0.005 else 0
+
+    def _diverged(self, exc: PlantDivergedError) -> None:
+        """Above the critical speed: stop with one clear message and a non-zero exit, never a NaN."""
+        text = str(exc)
+        self.counters["diverged"] = 1
+        print(f"railmr_plant_node: error: {text}", file=sys.stderr, flush=True)
+        self.fault = text
+        self.wall_end = time.perf_counter()
+        self.finish(EXIT_DIVERGED)
+
+    def _on_diagnostics(self, msg) -> None:
+        if not self.done:
+            return
+        for st in msg.status:
+            if st.name == f"railmr/{T.RECORDER}":
+                values = {kv.key: kv.value for kv in st.values}
+                if values.get("caught_up") == "True":
+                    self._recorder_caught_up = True
+
+    def linger_done(self) -> bool:
+        return self._recorder_caught_up
 
     def _finish_run(self) -> None:
         self.wall_end = time.perf_counter()

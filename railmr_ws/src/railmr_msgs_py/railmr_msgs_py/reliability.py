@@ -1,0 +1,132 @@
+"""Fault handling settings and the ROS-free guards every node uses (issue 7).
+
+The ``reliability`` section of the params file (all optional; defaults below):
+
+* ``sensor_timeout_s``: the damper controller's inputs (four accelerometers + active force
+  of one sample) older than this -> fail-safe current, ERROR on ``/diagnostics``;
+* ``command_timeout_s``: the virtual MR damper's current command older than this (relative
+  to the sample it is needed for) -> fail-safe current;
+* ``failsafe_current_a``: the constant "passive-on" coil current of the fail-safe, inside
+  ``[damper.current_min_a, damper.current_max_a]``;
+* ``max_abs_accel_m_s2``, ``max_abs_force_n``, ``max_abs_piston_m``,
+  ``max_abs_piston_velocity_m_s``, ``max_abs_current_a``: finite values beyond these are
+  absurd and the message is rejected (and counted);
+* ``max_stamp_lead_s``: a stamp further ahead of the node's clock than this is rejected
+  (a forged far-future stamp would otherwise make every later sample "out of order");
+* ``restart_nodes``: roles the launcher restarts when they die (comma-separated string or
+  list; the plant is never restarted: it owns the run), ``max_restarts`` per role,
+  ``restart_delay_s``.
+
+Time base: stamps. In lock-step the node clock is sim time (``/clock``), and the
+effective timeouts are never shorter than the largest lag a healthy lock-step graph can
+have (actuation delay + 2 periods), so a healthy lock-step run never trips a watchdog and
+stays bit-identical to the in-process engine.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from .params import ParameterError, bounded, dataclass_from_section
+
+#: exit status of the plant node when the vehicle diverged (above the critical speed)
+EXIT_DIVERGED = 3
+#: Roles the launcher may restart (the plant owns the run and the recorder its file).
+RESTARTABLE = ("sensor_delay", "system_controller", "damper_controller", "mr_damper")
+
+
+@dataclass(frozen=True)
+class ReliabilityParams:
+    sensor_timeout_s: float = bounded(gt=0.0, max=10.0, unit="s", default=0.1)
+    command_timeout_s: float = bounded(gt=0.0, max=10.0, unit="s", default=0.1)
+    failsafe_current_a: float = bounded(min=0.0, max=100.0, unit="A", default=0.5)
+    max_abs_accel_m_s2: float = bounded(gt=0.0, unit="m/s^2", default=1000.0)
+    max_abs_force_n: float = bounded(gt=0.0, unit="N", default=1.0e6)
+    max_abs_piston_m: float = bounded(gt=0.0, unit="m", default=1.0)
+    max_abs_piston_velocity_m_s: float = bounded(gt=0.0, unit="m/s", default=20.0)
+    max_abs_current_a: float = bounded(gt=0.0, unit="A", default=100.0)
+    max_stamp_lead_s: float = bounded(gt=0.0, max=60.0, unit="s", default=0.1)
+    restart_nodes: str = ""
+    max_restarts: int = bounded(min=0, max=1000, default=3)
+    restart_delay_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.2)
+
+    @property
+    def restart_roles(self) -> tuple[str, ...]:
+        return tuple(r.strip() for r in self.restart_nodes.split(",") if r.strip())
+
+
+def reliability_params_from_mapping(params: Mapping[str, Any], *, current_limits=None) -> ReliabilityParams:
+    """The ``reliability`` section (defaults if absent), validated.
+
+    ``current_limits``: ``(I_min, I_max)`` of the damper, to check the fail-safe current.
+    """
+    sec = dict(params.get("reliability") or {})
+    rn = sec.get("restart_nodes")
+    if isinstance(rn, (list, tuple)):
+        sec["restart_nodes"] = ",".join(str(r) for r in rn)
+    rp = dataclass_from_section(ReliabilityParams, sec, "reliability")
+    bad = [r for r in rp.restart_roles if r not in RESTARTABLE]
+    if bad:
+        raise ParameterError(f"reliability.restart_nodes: cannot restart {', '.join(bad)} "
+                             f"(restartable: {', '.join(RESTARTABLE)})")
+    if current_limits is not None:
+        lo, hi = current_limits
+        if not lo <= rp.failsafe_current_a <= hi:
+            raise ParameterError(f"reliability.failsafe_current_a = {rp.failsafe_current_a} A is outside "
+                                 f"[damper.current_min_a, damper.current_max_a] = [{lo}, {hi}] A")
+    return rp
+
+
+def damper_current_limits(params: Mapping[str, Any]) -> tuple[float, float] | None:
+    d = params.get("damper")
+    if not isinstance(d, Mapping):
+        return None
+    try:
+        return float(d.get("current_min_a", 0.0)), float(d.get("current_max_a", 1.2))
+    except (TypeError, ValueError):
+        return None
+
+
+# ------------------------------------------------------------------ input guards (ROS-free)
+
+REJECT_NONFINITE = "rejected_nonfinite"
+REJECT_RANGE = "rejected_out_of_range"
+REJECT_STAMP = "rejected_stamp_order"        # duplicated or out-of-order stamp
+REJECT_FUTURE = "rejected_stamp_future"
+REJECT_MALFORMED = "rejected_malformed"      # not decodable / wrong shape / wrong names
+REJECT_STALE = "rejected_stale"              # older than the watchdog timeout on arrival
+REJECT_KEYS = (REJECT_NONFINITE, REJECT_RANGE, REJECT_STAMP, REJECT_FUTURE, REJECT_MALFORMED, REJECT_STALE)
+
+
+def check_values(values, limit: float) -> str | None:
+    """None if every value is finite and ``|v| <= limit``, else the reject counter's key."""
+    for v in values:
+        if not math.isfinite(v):
+            return REJECT_NONFINITE
+    for v in values:
+        if abs(v) > limit:
+            return REJECT_RANGE
+    return None
+
+
+class StampGuard:
+    """Per input stream: stamps must increase strictly and not lead the clock by more than ``lead_ns``."""
+
+    __slots__ = ("last", "lead_ns")
+
+    def __init__(self, lead_ns: int):
+        self.last: int | None = None
+        self.lead_ns = int(lead_ns)
+
+    def check(self, ns: int, now_ns: int | None) -> str | None:
+        if ns < 0:
+            return REJECT_STAMP
+        if self.last is not None and ns <= self.last:
+            return REJECT_STAMP
+        if now_ns is not None and ns > now_ns + self.lead_ns:
+            return REJECT_FUTURE
+        return None
+
+    def accept(self, ns: int) -> None:
+        self.last = ns
