@@ -61,10 +61,6 @@ def test_passive_run_recorded(graph_bags):
     assert set(stamps) >= {"/clock", "/railmr/plant/state", "/railmr/damper/piston"}
     assert "/railmr/damper/force" not in stamps
     grid = {j * 1_000_000 for j in range(N_SHORT)}
-    for topic in ("/railmr/plant/state", "/railmr/damper/piston", "/railmr/accel/carbody_front"):
+    for topic in ("/clock", "/railmr/plant/state", "/railmr/damper/piston", "/railmr/accel/carbody_front"):
         s = stamps[topic]
         assert len(set(s)) == len(s) and set(s) == grid, topic
-    # /clock keeps its keep-last writer (every node's time source reads it best-effort): on the grid,
-    # once each, nearly all of them
-    s = stamps["/clock"]
-    assert len(set(s)) == len(s) and set(s) <= grid and len(s) >= 0.9 * N_SHORT

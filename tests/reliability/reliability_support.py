@@ -7,79 +7,23 @@ killed nodes leave. The pytest process itself never creates a ROS participant.
 """
 from __future__ import annotations
 
-import functools
-import os
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import pytest
 import yaml
 
-VENV_BIN = Path(sys.executable).parent
-RAILMR = str(VENV_BIN / "railmr")
+from ros_isolation import DEFAULT_PARAMS, RAILMR, VENV_BIN, module_ros_env, namespace_prefix, ns  # noqa: F401
+
 HERE = Path(__file__).resolve().parent
 BENCH = HERE / "reliability_bench.py"
-DEFAULT_PARAMS = HERE.parents[1] / "railmr_ws/src/railmr_msgs_py/railmr_msgs_py/config/railmr.yaml"
-NS_SCRIPT = 'ip link set lo up && mount -t tmpfs tmpfs /dev/shm && exec "$@"'
-
-
-@functools.lru_cache(maxsize=1)
-def namespace_prefix() -> list[str]:
-    cmd = ["unshare", "-n", "-m", "sh", "-c", NS_SCRIPT, "sh", "true"]
-    try:
-        ok = subprocess.run(cmd, capture_output=True, timeout=10).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        ok = False
-    return ["unshare", "-n", "-m", "sh", "-c", NS_SCRIPT, "sh"] if ok else []
-
-
-def ns(cmd) -> list[str]:
-    return namespace_prefix() + [str(c) for c in cmd]
-
-
-def _shm_files() -> set[str]:
-    try:
-        return {f for f in os.listdir("/dev/shm") if "fastrtps" in f or "fast_datasharing" in f}
-    except OSError:
-        return set()
-
-
-def _in_use(path: str) -> bool:
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps") as fh:
-                if path in fh.read():
-                    return True
-            for fd in os.listdir(f"/proc/{pid}/fd"):
-                if os.readlink(f"/proc/{pid}/fd/{fd}") == path:
-                    return True
-        except OSError:
-            continue
-    return False
 
 
 @pytest.fixture(scope="module")
 def ros_env(request):
-    """Environment of one test module's ROS subprocesses (own domain in 61-70, LOCALHOST)."""
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["ROS_DOMAIN_ID"] = str(61 + zlib.crc32(request.module.__name__.encode()) % 10)
-    env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.prefix)))
-    env["PYTHONUNBUFFERED"] = "1"
-    before = _shm_files()
-    yield env
-    if not namespace_prefix():            # fallback: remove what our (killed) nodes left behind
-        for f in _shm_files() - before:
-            path = f"/dev/shm/{f}"
-            if not _in_use(path):
-                try:
-                    os.unlink(path)
-                except OSError:
-                    pass
+    """Environment for the ROS subprocesses of one test module (own domain in 61-70)."""
+    yield from module_ros_env(request.module.__name__, 61)
 
 
 def write_params(path: Path, **sections) -> Path:

@@ -200,9 +200,21 @@ def _controlled(name: str):
     return factory
 
 
+def _observer(name: str):
+    """Chains whose system controller and damper controller share the Kalman state observer
+    (``railmr_controller.observer_study``: the damper-side overrides must match the replica
+    inside the system controller, so they are built together)."""
+    def factory(params: Mapping[str, Any], seed: int | None) -> Chain:
+        from railmr_controller.observer_study import build_observer_chain
+        return build_observer_chain(name, dict(params))
+    return factory
+
+
 def _registered() -> dict:
+    from railmr_controller.observer_study import NAMES as OBSERVER_NAMES
     from railmr_controller.registry import CONTROLLERS
-    return {n: _controlled(n) for n in CONTROLLERS if n != "passive"}
+    return {**{n: _controlled(n) for n in CONTROLLERS if n != "passive"},
+            **{n: _observer(n) for n in OBSERVER_NAMES}}
 
 
 #: name -> factory(params_mapping, seed) -> Chain.

@@ -49,7 +49,7 @@ class CurrentShapingController:
                  predict_s: float = 0.05, leak_hz: float = 0.1, clip: bool = False,
                  current_lowpass_hz: float = 5.0, current_rate_a_per_s: float = 50.0,
                  current_max_a: float | None = None, demand=None, demand_gain: float = 1.0,
-                 clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None):
+                 clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None, observer_replica=None):
         from railmr_damper.velocity_estimator import VelocityEstimator
         self.p = damper_params
         self.dt = float(dt)
@@ -61,6 +61,9 @@ class CurrentShapingController:
         self.demand, self.demand_gain = demand, float(demand_gain)
         self.clp = math.exp(-2 * math.pi * clip_lowpass_hz * dt) if clip_lowpass_hz > 0 else 0.0
         self.roll_comp = float(roll_comp)
+        #: optional replica of the damper side (velocity_source = observer, observer_control.py):
+        #: v_b and v_r then come from its Kalman-filter prediction (issue 4, O3), not v + tau a
+        self.replica = observer_replica
         #: optional replica of the damper side's ANFIS inverse (an AnfisModel): the output
         #: force is then chosen so that ANFIS(v, v1, v2, F, F_prev) returns the wanted current
         self._anfis = None
@@ -82,6 +85,8 @@ class CurrentShapingController:
     def reset(self) -> None:
         self._s = np.zeros((2, self._A.shape[0]))
         self._est.reset()
+        if getattr(self, "replica", None) is not None:
+            self.replica.reset()
         if self.demand is not None:
             self.demand.reset()
         from railmr_damper.bouc_wen import BoucWenState
@@ -133,8 +138,18 @@ class CurrentShapingController:
         arel = ab - acc[2:4]
         vb_hat = vb + self.tau * ab
         vr_hat = vr + self.tau * arel
+        if self.replica is not None:
+            x = self.replica.observe(acc)
+            ob = self.replica.observer
+            vr = ob.damper_rows @ x                # = the damper side's velocity (same observer)
+            vb_hat = ob.carbody_rows @ x + self.tau * (ob.Cy @ x)[:2]
+            vr_hat = vr + self.tau * ((ob.Cy @ x)[:2] - (ob.Cy @ x)[2:4])
         self._vr_f = self.clp * self._vr_f + (1.0 - self.clp) * vr_hat
-        if self.demand is not None:
+        if self.demand is not None and self.replica is not None:
+            # H-infinity on the accelerometers predicted to when the force acts (O4)
+            y = ob.Cy @ x + ob._DF @ self.replica._f_hist[-1]
+            dem = self.demand_gain * np.asarray(self.demand.step(np.where(np.isfinite(y), y, 0.0)), dtype=float)
+        elif self.demand is not None:
             dem = self.demand_gain * np.asarray(self.demand.step(acc), dtype=float)
         else:
             dem = self.c_sky * vb_hat
@@ -162,4 +177,6 @@ class CurrentShapingController:
             self._vh[j] = [v, self._vh[j][0]]
             self._fprev[j] = f
         self._started = True
+        if self.replica is not None:
+            self.replica.step(acc, out)
         return out

@@ -40,7 +40,7 @@ from .anfis import AnfisModel, AnfisScalar, load_anfis
 from .anfis_data import anfis_params_from_mapping
 from .bouc_wen import (MM, BoucWenParams, BoucWenState, MRDamperPair, _advance_mm, _Coefs,
                        _current_for_force_mm, _force_mm, damper_params_from_mapping)
-from .velocity_estimator import (VelocityEstimator, VelocityEstimatorParams,
+from .velocity_estimator import (ObserverParams, PlantObserver, VelocityEstimator, VelocityEstimatorParams,
                                  velocity_estimator_params_from_mapping)
 
 #: Largest velocity (m/s) the damper model inside the controller is driven with.
@@ -60,9 +60,13 @@ class DamperControllerParams:
     """
 
     inverse: Literal["anfis", "exact"] = "anfis"
-    velocity_source: Literal["estimate", "measured"] = "estimate"
+    velocity_source: Literal["estimate", "measured", "observer"] = "estimate"
     state_source: Literal["model", "actuator"] = "model"
     limiter: bool = True
+    #: first-order low-pass of the commanded current (0 = off; issue 4, docs/controller.md O2)
+    current_lowpass_hz: float = 0.0
+    #: rate limit of the commanded current, A/s (0 = off): cuts the ANFIS spikes at velocity reversals
+    current_rate_a_per_s: float = 0.0
 
 
 def damper_controller_params_from_mapping(params) -> DamperControllerParams:
@@ -105,7 +109,8 @@ class _BaseDamperController:
     """Shared pipeline; subclasses provide :meth:`_inverse`."""
 
     def __init__(self, damper: BoucWenParams, dt: float, config: DamperControllerParams | None = None,
-                 estimator: VelocityEstimatorParams | None = None, actuator: MRDamperPair | None = None):
+                 estimator: VelocityEstimatorParams | None = None, actuator: MRDamperPair | None = None,
+                 observer: PlantObserver | None = None, delay_steps: tuple[int, int] = (0, 0)):
         self.damper = damper
         self.dt = float(dt)
         self.config = config or DamperControllerParams()
@@ -114,6 +119,15 @@ class _BaseDamperController:
         self.actuator = actuator
         self.estimator = VelocityEstimator(estimator or VelocityEstimatorParams(), self.dt)
         self.model = _DamperModel(damper, self.dt)
+        if self.config.velocity_source == "observer" and observer is None:
+            raise RailmrUserError("damper_controller.velocity_source = observer needs the plant observer")
+        #: velocity_source = observer: Kalman filter on the 17-DOF plant (velocity_estimator.PlantObserver),
+        #: run on the delayed accelerometers and predicted to when this period's current reaches the
+        #: damper (sensing + actuation delay); the damper model is driven by that predicted velocity
+        self.observer = observer if self.config.velocity_source == "observer" else None
+        self.delay_steps = (int(delay_steps[0]), int(delay_steps[1]))
+        lp = self.config.current_lowpass_hz
+        self._cur_lp = math.exp(-2 * math.pi * lp * self.dt) if lp > 0 else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -124,6 +138,47 @@ class _BaseDamperController:
         self.bad_input_count = 0
         self.force_bounds_n = np.zeros((2, 2))    # last (F_min, F_max) per damper
         self.model_force_n = np.zeros(2)          # model force with the chosen current
+        self._cur_f = [self.damper.current_min_a] * 2
+        self._observed = False
+        self.predicted_state = None
+        if self.observer is not None:
+            self.observer.reset()
+            n_hist = max(sum(self.delay_steps), 1)
+            self._f_hist = np.zeros((n_hist, 2))  # model forces of steps k-n_hist .. k-1 (oldest first)
+            self._c_hist = np.full((n_hist, 2), self.damper.current_min_a)   # currents sent, same steps
+            self._obs_model = _DamperModel(self.damper, self.dt)   # damper model on the observer's timeline
+            self._f_obs = np.zeros(2)             # its force over the period after the last update
+            self.predicted_state = np.zeros(self.observer.n)
+
+    def observe(self, accelerometers) -> np.ndarray:
+        """velocity_source = observer: update the observer with this period's (delayed)
+        accelerometers and predict the state at the time this period's current reaches the
+        damper. Called by :meth:`step`; a system controller that replicates this damper
+        controller may call it first to read :attr:`predicted_state`. Returns the state."""
+        acc = np.asarray(accelerometers, dtype=float).reshape(-1)
+        ob = self.observer
+        if np.all(np.isfinite(acc)):
+            ob.update(acc, self._f_obs)
+        else:   # bad sample: propagate the model only
+            ob.x = ob.Phi @ ob.x + ob._GF @ self._f_obs
+        # the known input of the next update: a damper model driven by the *filtered* piston
+        # velocity and the current that reaches the damper at the measurement time (sent
+        # sensing + actuation delay ago). Driving it with the predicted velocity instead closes a
+        # delayed loop through the filter that diverges (measured).
+        vl, mdl = MODEL_VELOCITY_LIMIT_M_S, self._obs_model
+        v_m = ob.damper_rows @ ob.x
+        i_now = self._c_hist[0] if sum(self.delay_steps) > 0 else self.model.i
+        for j in range(2):
+            v_mm = min(max(float(v_m[j]), -vl), vl) * MM
+            mdl.advance_to(j, v_mm)
+            mdl.i[j] = mdl.effective_current(j, float(i_now[j]))
+            self._f_obs[j] = _force_mm(mdl.k, mdl.z[j], v_mm, mdl.i[j])
+        mdl.started = True
+        n = sum(self.delay_steps)
+        forces = np.vstack([self._f_obs, self._f_hist[1:]]) if n > 0 else self._f_hist[:0]
+        self.predicted_state = ob.predict(n, forces)
+        self._observed = True
+        return self.predicted_state
 
     def step(self, accelerometers, active_force_n, *, piston_velocity_m_s=None) -> DamperCommand:
         """(4,) m/s^2 accelerometers, (2,) N active force -> :class:`DamperCommand`."""
@@ -136,7 +191,13 @@ class _BaseDamperController:
                              f"got {acc.size} and {fa.size}")
         bad = not (np.all(np.isfinite(acc)) and np.all(np.isfinite(fa)))
         v_est = self.estimator.step(acc)
-        if cfg.velocity_source == "measured":
+        if cfg.velocity_source == "observer":
+            if not self._observed:
+                self.observe(acc)
+            self._observed = False
+            v_est = self.observer.damper_rows @ self.predicted_state
+            v_use = v_est.tolist()
+        elif cfg.velocity_source == "measured":
             if piston_velocity_m_s is None:
                 raise RailmrUserError("damper_controller.velocity_source = measured: pass piston_velocity_m_s")
             vm = np.asarray(piston_velocity_m_s, dtype=float).reshape(-1)
@@ -166,6 +227,12 @@ class _BaseDamperController:
                 fd = (hi if a >= hi else (lo if a <= lo else a)) if cfg.limiter else a
                 cur = self._inverse(j, z, v, fd)
                 cur = i_lo if not cur == cur else (i_lo if cur < i_lo else (i_hi if cur > i_hi else cur))
+            if self._cur_lp and not bad:
+                cur = self._cur_lp * self._cur_f[j] + (1.0 - self._cur_lp) * cur
+            if cfg.current_rate_a_per_s > 0 and not bad:
+                di = cfg.current_rate_a_per_s * self.dt
+                cur = min(max(cur, self._cur_f[j] - di), self._cur_f[j] + di)
+            self._cur_f[j] = cur
             currents[j], desired[j] = cur, fd
             i_eff = self.model.effective_current(j, cur)
             self.model.i[j] = i_eff
@@ -173,6 +240,9 @@ class _BaseDamperController:
             self._v_hist[j] = [v, self._v_hist[j][0]]
             self._f_prev[j] = fd
         self.model.started = True
+        if self.observer is not None:
+            self._f_hist[:-1], self._c_hist[:-1] = self._f_hist[1:], self._c_hist[1:]
+            self._f_hist[-1], self._c_hist[-1] = self.model_force_n, currents
         return DamperCommand(current_a=np.array(currents), desired_force_n=np.array(desired),
                              velocity_estimate_m_s=v_est)
 
@@ -235,11 +305,29 @@ def make_damper_controller(params=None, *, dt: float | None = None, actuator: MR
     sec.update(overrides or {})
     cfg = dataclass_from_section(DamperControllerParams, sec, "damper_controller")
     est = velocity_estimator_params_from_mapping(params)
+    extra = {}
+    if cfg.velocity_source == "observer":
+        extra = {"observer": make_plant_observer(params, dt), "delay_steps": loop_delay_steps(params, dt)}
     if cfg.inverse == "exact":
-        return ExactInverseDamperController(damper, dt, config=cfg, estimator=est, actuator=actuator)
+        return ExactInverseDamperController(damper, dt, config=cfg, estimator=est, actuator=actuator, **extra)
     an = anfis_params_from_mapping(params)
     model = load_anfis(an.model_file or None)
-    return AnfisDamperController(damper, dt, model=model, config=cfg, estimator=est, actuator=actuator)
+    return AnfisDamperController(damper, dt, model=model, config=cfg, estimator=est, actuator=actuator, **extra)
+
+
+def loop_delay_steps(params, dt: float) -> tuple[int, int]:
+    """(sensing, actuation) delay in control periods from the ``loop`` section."""
+    lp = params.get("loop", {}) if isinstance(params, dict) else {}
+    return (int(round(float(lp.get("sensing_delay_s", 0.0)) / dt)),
+            int(round(float(lp.get("actuation_delay_s", 0.0)) / dt)))
+
+
+def make_plant_observer(params, dt: float) -> PlantObserver:
+    """The :class:`PlantObserver` of the parameter mapping (``velocity_estimator.observer_*``)."""
+    from railmr_plant.parameters import plant_params_from_mapping
+    ve = velocity_estimator_params_from_mapping(params)
+    op = ObserverParams(noise_m_s2=ve.observer_noise_m_s2, track_scale=ve.observer_track_scale)
+    return PlantObserver(plant_params_from_mapping(params), dt, op)
 
 
 def make_damper_pair(params=None, *, dt: float | None = None) -> MRDamperPair:

@@ -44,6 +44,10 @@ class VelocityEstimatorParams:
     order: int = bounded(min=1, max=2, default=2)
     max_abs_accel_m_s2: float = bounded(gt=0.0, unit="m/s^2", default=200.0)
     max_abs_velocity_m_s: float = bounded(gt=0.0, unit="m/s", default=5.0)
+    #: PlantObserver (damper_controller.velocity_source = observer): assumed accelerometer noise
+    observer_noise_m_s2: float = bounded(gt=0.0, unit="m/s^2", default=0.01)
+    #: PlantObserver: scale of the track process noise implied by the PSD of eqs (15)-(16)
+    observer_track_scale: float = bounded(gt=0.0, default=1.0)
 
 
 def velocity_estimator_params_from_mapping(params) -> VelocityEstimatorParams:
@@ -117,3 +121,149 @@ class VelocityEstimator:
         """Estimates for a whole (n, 4) record (resets first)."""
         self.reset()
         return np.array([self.step(a) for a in np.asarray(accelerometers, dtype=float)])
+
+
+# ---------------------------------------------------------------------------------------
+# Model-based observer (issue 4): steady-state Kalman filter on the 17-DOF semi-active plant
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """The ``velocity_estimator.observer_*`` keys (used when ``velocity_source: observer``).
+
+    ``observer_noise_m_s2``: accelerometer noise standard deviation assumed by the Kalman
+    filter (the sensors are ideal in simulation; this sets how much the filter trusts the
+    model: smaller = faster, more sensitive to the damper-force error).
+    ``observer_track_scale``: multiplies the track process-noise intensity implied by the
+    PSD of eqs (15)-(16).
+    """
+
+    noise_m_s2: float = 0.01
+    track_scale: float = 1.0
+
+
+def _track_shaping(tp, V: float):
+    """Continuous shaping filters of the track PSD (eqs 15-18), per wheelset (5 states).
+
+    alignment: ``y = xi / ((s + w_r)(s + w_c))`` (states [y, v], y' = -w_r y + v);
+    cross-level: ``theta = s xi / ((s + w_r)(s + w_c)(s + w_s))`` (chain e1 -> e2 -> e3).
+    Returns (At, Bt, Cw_one): Cw_one maps the 5 states to [y, theta, y', theta'].
+    """
+    wr, wc, ws = tp.omega_r * V, tp.omega_c * V, tp.omega_s * V
+    At = np.zeros((5, 5))
+    At[0, 0], At[0, 1], At[1, 1] = -wr, 1.0, -wc             # alignment y, v
+    At[2, 2] = -ws                                           # e1' = -ws e1 + xi
+    At[3, 3], At[3, 2] = -wc, 1.0                            # e2' = -wc e2 + e1
+    At[4, 4], At[4, 3] = -wr, 1.0                            # e3' = -wr e3 + e2
+    Bt = np.zeros((5, 2))
+    Bt[1, 0] = 1.0
+    Bt[2, 1] = 1.0
+    Cw = np.zeros((4, 5))
+    Cw[0, 0] = 1.0                                           # y
+    Cw[1, 3], Cw[1, 4] = 1.0, -wr                            # theta = e3' = e2 - wr e3
+    Cw[2] = At[0]                                            # y' = -wr y + v
+    Cw[3] = At[3] - wr * At[4]                               # theta' = e2' - wr e3'
+    return At, Bt, Cw
+
+
+class PlantObserver:
+    """Steady-state Kalman filter on the semi-active 17-DOF plant plus a track model.
+
+    State: the 34 plant states and 5 track-shaping states per wheelset (54). Inputs: the
+    two damper forces (damper convention, the caller's own estimate) and white noise
+    driving the track shaping filters (intensity from the PSD). Outputs: the four
+    accelerometers (``accelerometer_matrix @ q''``). The gain is solved offline with
+    ``scipy.linalg.solve_discrete_are``.
+
+    Timing: :meth:`update` takes the accelerometers of t_m and the force applied over
+    [t_{m-1}, t_m) (the one in those accelerometers); :meth:`predict` then returns the
+    state ``steps`` periods ahead given the forces over those periods.
+    """
+
+    def __init__(self, plant_params, dt: float, params: ObserverParams | None = None):
+        from scipy.linalg import expm, solve_discrete_are
+
+        from railmr_plant.vehicle import N_DOF, accelerometer_matrix, build_matrices, state_space
+        self.params = params or ObserverParams()
+        vp, tp = plant_params.vehicle, plant_params.track
+        V = plant_params.simulation.speed_m_s
+        ss = state_space(build_matrices(vp, V, c2y=0.0))
+        At1, Bt1, Cw1 = _track_shaping(tp, V)
+        n_p, n_t = ss.A.shape[0], 20
+        At = np.kron(np.eye(4), At1)
+        Bt = np.kron(np.eye(4), Bt1)                 # noise order: [al1, cl1, al2, cl2, ...]
+        Cw = np.zeros((16, n_t))
+        for k in range(4):
+            for r, base in enumerate((0, 4, 8, 12)):
+                Cw[base + k, 5 * k:5 * k + 5] = Cw1[r]
+        n = n_p + n_t
+        A = np.zeros((n, n))
+        A[:n_p, :n_p] = ss.A
+        A[:n_p, n_p:] = ss.B_w @ Cw
+        A[n_p:, n_p:] = At
+        Bu = np.vstack([ss.B_u, np.zeros((n_t, 2))])
+        # intensity of the white noise: one-sided PSD per rad/s S1 = q |G|^2 / pi
+        scale = tp.psd_scale * self.params.track_scale * math.pi * tp.omega_c ** 2 * V ** 3
+        q_al, q_cl = scale * tp.a_a, scale * tp.a_v / vp.b ** 2
+        Qc = np.kron(np.eye(4), np.diag([q_al, q_cl]))
+        G = np.vstack([np.zeros((n_p, 8)), Bt])
+        # discretisation: ZOH for the forces, Van Loan for the process noise
+        big = np.zeros((n + 2, n + 2))
+        big[:n, :n], big[:n, n:] = A * dt, Bu * dt
+        E = expm(big)
+        Phi, Gam = E[:n, :n], E[:n, n:]
+        vl = np.zeros((2 * n, 2 * n))
+        vl[:n, :n], vl[:n, n:], vl[n:, n:] = -A * dt, G @ Qc @ G.T * dt, A.T * dt
+        F = expm(vl)
+        Qd = F[n:, n:].T @ F[:n, n:]
+        Qd = 0.5 * (Qd + Qd.T)
+        S = accelerometer_matrix(vp)
+        Cy = np.hstack([S @ ss.C_acc, S @ ss.D_acc_w @ Cw])
+        Dy = S @ ss.D_acc_u
+        R = np.eye(4) * self.params.noise_m_s2 ** 2
+        P = solve_discrete_are(Phi.T, Cy.T, Qd, R)
+        L = P @ Cy.T @ np.linalg.inv(Cy @ P @ Cy.T + R)
+        self.n, self.n_p, self.dt = n, n_p, float(dt)
+        self.Phi, self.Gam, self.Cy, self.Dy, self.L = Phi, Gam, Cy, Dy, L
+        # plant input u = -F (damper convention F)
+        self._GF = -Gam
+        self._DF = -Dy
+        self._ImLC = np.eye(n) - L @ Cy
+        dv = np.asarray(ss.matrices.damper_vectors)
+        self.damper_rows = np.hstack([np.zeros((2, N_DOF)), dv, np.zeros((2, n_t))])   # piston velocity
+        # car-body lateral velocity at the damper points (height h2): yc' +- l phic' - h2 thc'
+        cb = np.zeros((2, n))
+        for j, s in enumerate((1.0, -1.0)):
+            cb[j, N_DOF + 0], cb[j, N_DOF + 1], cb[j, N_DOF + 2] = 1.0, s * vp.l, -vp.h2
+        self.carbody_rows = cb
+        self._pred_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.zeros(self.n)
+
+    def update(self, accelerometers, force_prev_n) -> np.ndarray:
+        """One filter step: predict with the force over the last period, correct with the
+        accelerometers of now (which contain that force's feedthrough). Returns the state."""
+        f = np.asarray(force_prev_n, dtype=float)
+        xp = self.Phi @ self.x + self._GF @ f
+        innov = np.asarray(accelerometers, dtype=float) - self.Cy @ xp - self._DF @ f
+        self.x = xp + self.L @ innov
+        return self.x
+
+    def prediction_matrices(self, steps: int):
+        """(Phi^steps, [Phi^(steps-1) G_F, ..., G_F]) for :meth:`predict`."""
+        if steps not in self._pred_cache:
+            Pk = np.linalg.matrix_power(self.Phi, steps)
+            cols, M = [], np.eye(self.n)
+            for _ in range(steps):
+                cols.append(M @ self._GF)
+                M = M @ self.Phi
+            Gs = np.hstack(cols[::-1]) if cols else np.zeros((self.n, 0))   # oldest force first
+            self._pred_cache[steps] = (Pk, Gs)
+        return self._pred_cache[steps]
+
+    def predict(self, steps: int, forces_n) -> np.ndarray:
+        """State ``steps`` periods ahead; ``forces_n``: (steps, 2) forces, oldest first."""
+        Pk, Gs = self.prediction_matrices(steps)
+        return Pk @ self.x + Gs @ np.asarray(forces_n, dtype=float).reshape(-1)

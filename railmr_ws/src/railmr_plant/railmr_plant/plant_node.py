@@ -86,7 +86,10 @@ class PlantNode(GraphNode):
         if self.publish_state:
             self.state_pub = self.create_publisher(T.PLANT_STATE.msg, T.PLANT_STATE.name, qos)
             self.state_w = StateWriter(DOF_NAMES, T.PLANT_STATE.frame_id)
-        self.clock_pub = self.create_publisher(Clock, T.CLOCK_TOPIC.name, T.qos(T.CLOCK)) if lock else None
+        clock_qos = T.qos(T.CLOCK)
+        if T.RECORDER in roles:
+            clock_qos.depth = 10_000   # a lagging recorder must not lose /clock either (keep-last, deep)
+        self.clock_pub = self.create_publisher(Clock, T.CLOCK_TOPIC.name, clock_qos) if lock else None
         self.clock_msg = Clock()
         self.force_guard = self.stamp_guard()
         self.force_limit = self.reliability.max_abs_force_n

@@ -94,12 +94,16 @@
       order: 2
       max_abs_accel_m_s2: 200.0    # finite accelerometer samples are clipped to this
       max_abs_velocity_m_s: 5.0    # and the estimate to this
+      observer_noise_m_s2: 0.01    # velocity_source observer: Kalman filter's accelerometer noise (docs/controller.md O1)
+      observer_track_scale: 1.0    # velocity_source observer: scale of the track-PSD process noise
 
     damper_controller:             # limiter (eq 38) + inverse model (section 4.3)
       inverse: anfis               # anfis (the paper) | exact (algebraic inverse of eqs 19-23)
-      velocity_source: estimate    # estimate (accelerometers) | measured (true piston velocity)
+      velocity_source: estimate    # estimate (accelerometers) | measured (true piston velocity) | observer (Kalman filter, O1)
       state_source: model          # model (open-loop Bouc-Wen observer) | actuator (ideal study)
       limiter: true
+      current_lowpass_hz: 0.0      # first-order low-pass of the commanded current (0 = off; O2)
+      current_rate_a_per_s: 0.0    # rate limit of the commanded current, A/s (0 = off; observer chains use 10, O5)
 
     anfis:                         # ANFIS inverse model (section 3.2) and its training data (3.2.1)
       model_file: ""               # "" = the model shipped in railmr_damper/data/anfis_inverse.npz

@@ -1,0 +1,36 @@
+"""Reduced-budget acceptance of the observer chains (issue 4; docs/controller.md O1-O5).
+
+3 seeds x 5 s (warm-up as shipped), ANFIS, 50 ms. The full claim is the 20-seed table of
+docs/controller.md; the bounds here are that table's means with margins for the short runs.
+"""
+import numpy as np
+import pytest
+
+CAR = ("yc", "phic", "thc")
+
+
+@pytest.fixture(scope="module")
+def results():
+    from railmr_controller.observer_study import study
+    return study(["observer-skyhook", "hinf-observer"], [1, 2, 3], duration_s=5.0, procs=2)
+
+
+def _mean(res, name):
+    keys = res[name][0].keys()
+    return {k: float(np.mean([r[k] for r in res[name]])) for k in keys}
+
+
+def test_observer_skyhook_reduced_acceptance(results):
+    m = _mean(results, "observer-skyhook")
+    for k in CAR:
+        assert m[k] >= 22.0, (k, m[k])          # measured 29.1 / 29.7 / 28.7
+    others = [v for k, v in m.items() if k not in CAR]
+    assert min(others) >= -7.0, m              # measured -4.8 (tht1)
+
+
+def test_hinf_observer_keeps_the_bogies(results):
+    m = _mean(results, "hinf-observer")
+    for k in CAR:
+        assert m[k] >= 4.0, (k, m[k])           # measured 9.1 / 11.2 / 9.3
+    others = [v for k, v in m.items() if k not in CAR]
+    assert min(others) >= -7.0, m              # measured -3.9 (tht1)

@@ -1,0 +1,72 @@
+"""Model-based observer (velocity_source = observer, issue 4): accuracy, stability, replica identity."""
+import copy
+
+import numpy as np
+import pytest
+
+from railmr_msgs_py.params import load_params_file
+from railmr_plant.parameters import plant_params_from_mapping
+
+
+def _short(duration=1.5):
+    m = copy.deepcopy(load_params_file())
+    m["simulation"] = dict(m["simulation"], warmup_s=0.0, duration_s=duration)
+    return m
+
+
+def test_observer_tracks_piston_velocity_with_true_forces():
+    """Undelayed accelerometers + the true damper forces: piston velocity error < 3 % RMS
+    (the accelerometer-integrating estimator misses the roll terms: 7-8 %)."""
+    from railmr_damper.velocity_estimator import PlantObserver
+    from railmr_damper.damper_controller import make_damper_pair
+    from railmr_plant.plant import Plant
+    m = _short(2.0)
+    pp = plant_params_from_mapping(m)
+    ob = PlantObserver(pp, pp.simulation.control_period_s)
+    assert np.abs(np.linalg.eigvals(ob._ImLC @ ob.Phi)).max() < 1.0
+    plant, act = Plant(pp, semi_active=True, seed=1), make_damper_pair(m)
+    act.reset()
+    f_prev, err, ref = np.zeros(2), [], []
+    rng = np.random.default_rng(0)
+    while not plant.finished:
+        out = plant.outputs()
+        x = ob.update(out.accelerometers, f_prev)
+        if plant.k > 500:
+            err.append(ob.damper_rows @ x - out.piston_velocity_m_s)
+            ref.append(out.piston_velocity_m_s)
+        f_prev = act.step(out.piston_displacement_m, out.piston_velocity_m_s, rng.uniform(0, 1.2, 2))
+        plant.step(f_prev)
+    rel = np.sqrt(np.mean(np.square(err), 0)) / np.sqrt(np.mean(np.square(ref), 0))
+    assert np.all(rel < 0.03), rel
+
+
+def test_observer_damper_controller_is_stable_and_replica_is_identical():
+    """velocity_source = observer with the 50 ms loop: bounded predicted velocity, and a
+    replica fed the same inputs returns the same currents (what observer_control relies on)."""
+    from railmr_bringup.engine import Chain, run
+    from railmr_controller.observer_control import ObserverDemandController
+    from railmr_damper.damper_controller import make_damper_controller, make_damper_pair
+    m = _short(1.5)
+    m["damper_controller"] = dict(m["damper_controller"], velocity_source="observer", current_lowpass_hz=3.0)
+    pp = plant_params_from_mapping(m)
+    dt = pp.simulation.control_period_s
+    rep, dc = make_damper_controller(m, dt=dt), make_damper_controller(m, dt=dt)
+    sc = ObserverDemandController(rep, c_sky=150e3)
+    chain = Chain(name="obs", system_controller=sc, damper_controller=dc, actuator=make_damper_pair(m, dt=dt),
+                  sensing_delay_steps=25, actuation_delay_steps=25)
+    r = run(pp, chain, seed=1)
+    assert np.all(np.isfinite(r.current_a)) and r.current_a.min() >= 0 and r.current_a.max() <= 1.2
+    v, ve = r.piston_velocity_m_s, r.velocity_estimate_m_s     # ve predicts v 25 steps ahead
+    rel = np.sqrt(np.mean((ve[500:-25] - v[525:]) ** 2, 0)) / np.sqrt(np.mean(v[525:] ** 2, 0))
+    assert np.all(rel < 0.3), rel
+    np.testing.assert_allclose(rep._c_hist, dc._c_hist, atol=1e-12)
+    np.testing.assert_allclose(rep.observer.x, dc.observer.x, atol=1e-9)
+
+
+def test_observer_needs_the_observer_object():
+    from railmr_damper.damper_controller import AnfisDamperController, DamperControllerParams
+    from railmr_damper.bouc_wen import damper_params_from_mapping
+    from railmr_msgs_py.errors import RailmrUserError
+    with pytest.raises(RailmrUserError):
+        AnfisDamperController(damper_params_from_mapping(load_params_file()), 1e-3,
+                              config=DamperControllerParams(velocity_source="observer"))
