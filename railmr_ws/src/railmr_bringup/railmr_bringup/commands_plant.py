@@ -65,9 +65,9 @@ def register(sub) -> None:
     p.add_argument("--seeds", type=int, default=20, metavar="N", help="seeds 1..N for the in-process tables")
     p.add_argument("--reproduction-doc", metavar="FILE", default=None,
                    help="also regenerate docs/reproduction.md (figures go to its figures/ folder)")
-    p.add_argument("--graph", default="passive,hinf", metavar="LIST",
+    p.add_argument("--graph", default="passive,hinf,observer-skyhook", metavar="LIST",
                    help="controllers to run through the ROS 2 graph (lock-step, recorded, reported); "
-                        "'' = none (default: passive,hinf)")
+                        "'' = none (default: passive,hinf,observer-skyhook)")
     p.add_argument("--graph-duration", type=float, default=None, metavar="S",
                    help="simulated seconds of each graph run (default: params, 10 s)")
     p.add_argument("--compose", action="store_true", help="graph runs with all nodes in one process")
@@ -241,7 +241,7 @@ def cmd_study(args) -> int:
     doc = Path(args.reproduction_doc) if args.reproduction_doc else None
     compare = [c.strip() for c in args.compare.split(",") if c.strip()]
     cmd = "railmr study" + (f" --reproduction-doc {args.reproduction_doc}" if doc else "") + \
-        (f" --compare {','.join(compare)}" if compare else "") + (f" --graph '{args.graph}'" if args.graph != "passive,hinf" else "")
+        (f" --compare {','.join(compare)}" if compare else "") + (f" --graph '{args.graph}'" if args.graph != "passive,hinf,observer-skyhook" else "")
     graph = [c.strip() for c in args.graph.split(",") if c.strip()]
     study = run_study(mapping, out, list(range(1, args.seeds + 1)), doc_path=doc, command=cmd,
                       graph_controllers=graph, params_file=args.params, graph_duration=args.graph_duration,
