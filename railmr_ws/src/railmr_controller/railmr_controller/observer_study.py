@@ -23,14 +23,13 @@ from multiprocessing import Pool
 import numpy as np
 
 #: damper-side settings of the observer chains (O2, O5), per chain (the measured 20-seed settings)
-DAMPER_OVERRIDES = {
-    "hinf-observer": {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": 10.0},
-    "observer-skyhook": {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": 15.0},
-}
-#: observer-skyhook: demand gain per damper, extra prediction for the current low-pass lag, low-pass
-SKY_C_N_S_PER_M = 150e3
-SKY_PREDICT_S = 0.03
-SKY_LOWPASS_HZ = 3.0
+def damper_overrides(name: str, cp) -> dict:
+    """Damper-controller settings of an observer chain (the replica inside the system controller
+    must use the same ones); ``cp`` is the :class:`ControllerParams` of the parameter file."""
+    rate = cp.hinf_observer_current_rate_a_per_s if name == "hinf-observer" else cp.observer_sky_current_rate_a_per_s
+    return {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": rate}
+
+
 NAMES = ("hinf-observer", "observer-skyhook")
 
 
@@ -48,7 +47,9 @@ def build_observer_chain(name: str, mapping):
     if name not in NAMES:
         raise ValueError(f"unknown observer chain {name!r} (known: {', '.join(NAMES)})")
     m = copy.deepcopy(dict(mapping))
-    m["damper_controller"] = dict(m.get("damper_controller", {}), **DAMPER_OVERRIDES[name])
+    from .parameters import controller_params_from_mapping
+    cp = controller_params_from_mapping(m)
+    m["damper_controller"] = dict(m.get("damper_controller", {}), **damper_overrides(name, cp))
     dt = _dt(m)
     lp = loop_params_from_mapping(m)
     replica = make_damper_controller(m, dt=dt, overrides={"inverse": "anfis"})
@@ -58,8 +59,9 @@ def build_observer_chain(name: str, mapping):
         system = ObserverDemandController(replica, hinf=hinf)
     else:
         system = CurrentShapingController(
-            damper_params_from_mapping(m), velocity_estimator_params_from_mapping(m), dt, c_sky=SKY_C_N_S_PER_M,
-            predict_s=SKY_PREDICT_S, leak_hz=0.1, clip=True, current_lowpass_hz=SKY_LOWPASS_HZ,
+            damper_params_from_mapping(m), velocity_estimator_params_from_mapping(m), dt, c_sky=cp.observer_sky_c_n_s_per_m,
+            predict_s=cp.observer_sky_predict_s, leak_hz=cp.skyhook_leak_hz, clip=True,
+            current_lowpass_hz=cp.observer_sky_current_lowpass_hz,
             current_rate_a_per_s=0.0, observer_replica=replica)
     return Chain(name=name, system_controller=system, damper_controller=damper, actuator=make_damper_pair(m, dt=dt),
                  sensing_delay_steps=_delay_steps(lp.sensing_delay_s, dt),

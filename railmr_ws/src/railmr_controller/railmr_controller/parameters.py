@@ -94,6 +94,13 @@ class ControllerParams:
     shaping_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=0.0)
     shaping_clip: bool = True
     shaping_hinf_gain: float = bounded(min=0, default=0.5)
+    #: observer chains (observer_study.py, errata O1-O2): observer-skyhook demand gain, prediction on
+    #: top of the observer's 50 ms, current low-pass; coil-current rate limits of the damper side
+    observer_sky_c_n_s_per_m: float = bounded(min=0, unit="N s/m", default=150000.0)
+    observer_sky_predict_s: float = bounded(min=0, max=1, unit="s", default=0.03)
+    observer_sky_current_lowpass_hz: float = bounded(min=0, unit="Hz", default=3.0)
+    observer_sky_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=15.0)
+    hinf_observer_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=10.0)
 
     def with_(self, **changes) -> "ControllerParams":
         """A copy with some fields changed (for tests and studies)."""

@@ -158,6 +158,12 @@
       shaping_current_rate_a_per_s: 0.0   # optional current rate limit (0 = off)
       shaping_clip: true           # zero demand where the predicted piston velocity disagrees
       shaping_hinf_gain: 0.5       # hinf-shaped: scale of the H-infinity force demand
+      # observer chains (observer-skyhook, hinf-observer; errata O1-O2, docs/controller.md)
+      observer_sky_c_n_s_per_m: 150000.0      # observer-skyhook demand gain per damper
+      observer_sky_predict_s: 0.03            # extra prediction for the current low-pass lag
+      observer_sky_current_lowpass_hz: 3.0    # anti-chatter low-pass of the shaped current
+      observer_sky_current_rate_a_per_s: 15.0 # damper-side coil-current rate limit, observer-skyhook
+      hinf_observer_current_rate_a_per_s: 10.0  # damper-side coil-current rate limit, hinf-observer
 
     reliability:                   # faults (issue 7, docs/reliability.md); railmr_msgs_py/reliability.py
       sensor_timeout_s: 0.1        # damper controller: inputs older than this -> fail-safe current + ERROR
