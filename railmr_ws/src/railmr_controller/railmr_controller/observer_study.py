@@ -1,12 +1,9 @@
-"""Observer-based semi-active chains (issue 4, docs/controller.md O1-O5) and their seed study.
+"""Observer-based semi-active chains (issue 4, docs/controller.md O1-O5).
 
-These chains need the damper side with ``damper_controller.velocity_source: observer`` (and the
-current rate limit), which ``railmr_bringup.chains`` cannot yet set per controller name (it passes
-only ``inverse``). Until it does, they are composed here (same engine, same components) and are
-not in :data:`railmr_controller.registry.CONTROLLERS`.
-
-``python -m railmr_controller.observer_study [--seeds 1-20] [--duration S] [--procs 2] [names...]``
-prints the same table as :mod:`.semi_active_study`.
+These chains need the damper side with ``damper_controller.velocity_source: observer`` and the
+current rate limit, matching the replica inside the system controller, so they are composed
+here; ``railmr_bringup.chains`` registers them under their names (``railmr sim/compare``), and
+``python -m railmr_controller.semi_active_study hinf-observer observer-skyhook`` runs their study.
 
 * ``hinf-observer``: the ``hinf`` H∞ controller (eqs 31-37, corrections H1-H11) fed with the
   observer's accelerometers predicted 50 ms ahead -> limiter (eq 38, predicted piston velocity)
@@ -16,11 +13,7 @@ prints the same table as :mod:`.semi_active_study`.
 """
 from __future__ import annotations
 
-import argparse
 import copy
-from multiprocessing import Pool
-
-import numpy as np
 
 #: damper-side settings of the observer chains (O2, O5), per chain (the measured 20-seed settings)
 def damper_overrides(name: str, cp) -> dict:
@@ -66,53 +59,3 @@ def build_observer_chain(name: str, mapping):
     return Chain(name=name, system_controller=system, damper_controller=damper, actuator=make_damper_pair(m, dt=dt),
                  sensing_delay_steps=_delay_steps(lp.sensing_delay_s, dt),
                  actuation_delay_steps=_delay_steps(lp.actuation_delay_s, dt), info={"observer": True})
-
-
-def reductions(name: str, seed: int, duration_s=None) -> dict:
-    from railmr_bringup.chains import build_chain
-    from railmr_bringup.engine import run
-    from railmr_bringup.results import metrics, reduction_pct
-    from railmr_plant.parameters import plant_params_from_mapping
-
-    from .semi_active_study import _mapping
-    m = _mapping(duration_s)
-    pp = plant_params_from_mapping(m)
-    base = metrics(run(pp, build_chain("passive", m), seed=seed).accelerations)["rms"]
-    chain = build_observer_chain(name, m) if name in NAMES else build_chain(name, m)
-    return reduction_pct(metrics(run(pp, chain, seed=seed).accelerations)["rms"], base)
-
-
-def _job(args):
-    return args, reductions(*args)
-
-
-def study(names, seeds, duration_s=None, procs=2) -> dict:
-    from .registry import hinf_design
-    from .semi_active_study import _mapping
-    hinf_design(_mapping(duration_s), "paper")
-    jobs = [(n, s, duration_s) for n in names for s in seeds]
-    if procs > 1:
-        with Pool(procs) as p:
-            out = p.map(_job, jobs)
-    else:
-        out = [_job(j) for j in jobs]
-    res: dict = {}
-    for (n, s, _), red in out:
-        res.setdefault(n, []).append(red)
-    return res
-
-
-def main(argv=None):
-    from .semi_active_study import table
-    ap = argparse.ArgumentParser()
-    ap.add_argument("names", nargs="*", default=list(NAMES))
-    ap.add_argument("--seeds", default="1-20")
-    ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--procs", type=int, default=2)
-    a = ap.parse_args(argv)
-    lo, _, hi = a.seeds.partition("-")
-    print(table(study(a.names, list(range(int(lo), int(hi or lo) + 1)), a.duration, a.procs)))
-
-
-if __name__ == "__main__":
-    main()

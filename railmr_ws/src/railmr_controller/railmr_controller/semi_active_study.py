@@ -11,7 +11,8 @@ from multiprocessing import Pool
 
 import numpy as np
 
-DEFAULT_NAMES = ("hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-shaped", "predictive-skyhook")
+DEFAULT_NAMES = ("hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-shaped", "predictive-skyhook",
+                 "hinf-observer", "observer-skyhook")
 
 
 def _mapping(duration_s=None):
@@ -43,8 +44,11 @@ def study(names, seeds, duration_s=None, procs=2) -> dict:
     from .registry import hinf_design
     hinf_design(_mapping(duration_s), "paper")   # synthesise once before forking
     jobs = [(n, s, duration_s) for n in names for s in seeds]
-    with Pool(procs) as p:
-        out = p.map(_job, jobs)
+    if procs > 1:
+        with Pool(procs) as p:
+            out = p.map(_job, jobs)
+    else:
+        out = [_job(j) for j in jobs]
     res: dict = {}
     for (n, s, _), red in out:
         res.setdefault(n, []).append(red)
