@@ -132,13 +132,17 @@ def expected_subscribers(topic: Topic, running_roles) -> int:
     """How many matched subscriptions a publisher of ``topic`` waits for before it is ready.
 
     The consumers among the running roles; a control-loop topic none of whose consumers
-    runs here (hardware in the loop) waits for one outside consumer (the bench).
+    runs here (hardware in the loop) waits for one outside consumer (the bench). With the
+    recorder running, every recorded topic also waits for the recorder's subscription: a
+    volatile sample published before the *writer* has matched it is never sent to it (discovery
+    is not symmetric: the recorder seeing the publisher is not enough).
     """
     running = set(running_roles)
+    recorder = 1 if RECORDER in running and topic.name not in (READY.name, DIAGNOSTICS.name) else 0
     own = [r for r in topic.consumers if r in running]
     if own:
-        return len(own)
-    return 1 if topic.consumers else 0
+        return len(own) + recorder
+    return (1 if topic.consumers else 0) + recorder
 
 
 def markdown_table() -> str:

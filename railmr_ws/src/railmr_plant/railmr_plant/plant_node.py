@@ -76,8 +76,17 @@ class PlantNode(GraphNode):
             self.create_subscription(T.DIAGNOSTICS.msg, T.DIAGNOSTICS.name, self._on_diagnostics,
                                      T.qos(T.DIAG))
         self.create_subscription(String, T.READY.name, self._on_ready_msg, T.ready_sub_qos())
-        # the closed loop needs its consumers matched; a passive run has no loop to wait for
-        need = self.require_output if self.semi_active else (lambda pub, _topic: pub)
+        # the closed loop needs its consumers matched; a passive run has no loop to wait for, only
+        # the recorder (if it runs) must have matched every writer before time starts
+        if self.semi_active:
+            need = self.require_output
+        elif T.RECORDER in roles:
+            def need(pub, _topic):
+                self._outputs.append((pub, 1))
+                return pub
+        else:
+            def need(pub, _topic):
+                return pub
         self.imu_pubs = [need(self.create_publisher(t.msg, t.name, qos), t) for t in T.ACCEL_TOPICS]
         self.imu_w = [ImuEncoder(t.frame_id) for t in T.ACCEL_TOPICS]
         self.piston_pub = need(self.create_publisher(T.PISTON.msg, T.PISTON.name, qos), T.PISTON)
@@ -85,11 +94,15 @@ class PlantNode(GraphNode):
         self.publish_state = bool(self.graph("publish_state"))
         if self.publish_state:
             self.state_pub = self.create_publisher(T.PLANT_STATE.msg, T.PLANT_STATE.name, qos)
+            if T.RECORDER in roles:
+                self.require_output(self.state_pub, T.PLANT_STATE)
             self.state_w = StateWriter(DOF_NAMES, T.PLANT_STATE.frame_id)
         clock_qos = T.qos(T.CLOCK)
         if T.RECORDER in roles:
             clock_qos.depth = 10_000   # a lagging recorder must not lose /clock either (keep-last, deep)
         self.clock_pub = self.create_publisher(Clock, T.CLOCK_TOPIC.name, clock_qos) if lock else None
+        if self.clock_pub is not None and T.RECORDER in roles:
+            self.require_output(self.clock_pub, T.CLOCK_TOPIC)   # time starts once the recorder has /clock
         self.clock_msg = Clock()
         self.force_guard = self.stamp_guard()
         self.force_limit = self.reliability.max_abs_force_n
