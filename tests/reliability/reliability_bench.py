@@ -86,6 +86,13 @@ def _stop(proc) -> tuple[int, str]:
     return proc.returncode, err
 
 
+
+def _teardown(rclpy, node, ex) -> None:
+    """Undo :func:`_init`: detach and destroy the bench node, shut rclpy down."""
+    ex.remove_node(node)
+    node.destroy_node()
+    rclpy.shutdown()
+
 # ------------------------------------------------------------------ damper controller
 
 def damper_watchdog(args) -> dict:
@@ -167,9 +174,7 @@ def damper_watchdog(args) -> dict:
     except RuntimeError as exc:
         res = {"ok": False, "error": str(exc)}
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.shutdown()
+        _teardown(rclpy, node, ex)
         res["node_rc"], res["node_stderr"] = _stop(proc)
     return res
 
@@ -218,9 +223,7 @@ def mr_damper_watchdog(args) -> dict:
     except RuntimeError as exc:
         res = {"ok": False, "error": str(exc)}
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.shutdown()
+        _teardown(rclpy, node, ex)
         res["node_rc"], res["node_stderr"] = _stop(proc)
     return res
 
@@ -323,9 +326,7 @@ def fuzz(args) -> dict:
     except RuntimeError as exc:
         res = {"ok": False, "error": str(exc)}
     finally:
-        ex.remove_node(node)
-        node.destroy_node()
-        rclpy.shutdown()
+        _teardown(rclpy, node, ex)
     return res
 
 

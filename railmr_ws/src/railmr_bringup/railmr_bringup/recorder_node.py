@@ -138,11 +138,7 @@ class RecorderNode(GraphNode):
         return self.get_parameter(name).value if self.has_parameter(name) else default
 
     def _rec(self, key: str):
-        name = "record." + key
-        if self.has_parameter(name):
-            v = self.get_parameter(name).value
-            return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
-        return RECORD_DEFAULTS[name]
+        return self.prefixed_param("record", key, RECORD_DEFAULTS)
 
     def _expect_publisher(self, t: T.Topic, running: set, publish_state: bool) -> bool:
         """Wait for a publisher of ``t`` before announcing ready: some running role publishes it."""

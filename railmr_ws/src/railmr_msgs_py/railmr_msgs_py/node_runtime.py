@@ -182,12 +182,16 @@ class GraphNode(Node):
         self._reliability = None
 
     # --- parameters
-    def graph(self, key: str):
-        name = "graph." + key
+    def prefixed_param(self, prefix: str, key: str, defaults: dict):
+        """ROS parameter ``prefix.key`` (arrays as lists), else ``defaults["prefix.key"]``."""
+        name = f"{prefix}.{key}"
         if self.has_parameter(name):
             v = self.get_parameter(name).value
             return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
-        return GRAPH_DEFAULTS[name]
+        return defaults[name]
+
+    def graph(self, key: str):
+        return self.prefixed_param("graph", key, GRAPH_DEFAULTS)
 
     def params_mapping(self) -> dict:
         """The physics parameters (the params file's sections), nested like the YAML."""
