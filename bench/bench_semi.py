@@ -48,7 +48,7 @@ def bench(repeats: int) -> list[str]:
     pp0 = dataclasses.replace(pp, simulation=dataclasses.replace(pp.simulation, warmup_s=0.0))
     build_chain("hinf", m)  # synthesis is cached per process: time the run, not the design
     rows = []
-    for name in ("hinf", "skyhook"):
+    for name in ("hinf", "hinf-printed", "skyhook"):
         ts = []
         for _ in range(max(3, repeats // 2)):
             chain = build_chain(name, m)
@@ -59,7 +59,10 @@ def bench(repeats: int) -> list[str]:
     comp = _profile_components(build_chain("hinf", m), pp0)
     lines = ["## Semi-active chain, in-process (issue 4)", "",
              "10 s at 1 kHz without run-in, 300 km/h, seed 1: plant + 50 ms delays + system controller + "
-             "limiter/ANFIS damper controller + two Bouc–Wen dampers, one Python loop iteration per period.", "",
+             "limiter/ANFIS damper controller + two Bouc–Wen dampers, one Python loop iteration per period. "
+             "`hinf`: the system controller runs the H∞ loops, the current shaping and a replica of the damper "
+             "side (observer, Bouc–Wen model, ANFIS), the damper controller runs the 54-state observer and its "
+             "50 ms prediction; `hinf-printed`: the printed design through eq 38 on the accelerometer estimate.", "",
              "| controller | median wall time | × real time | runs |", "|---|---|---|---|"]
     for name, med, n in rows:
         lines.append(f"| {name} | {med:.2f} s | {pp0.simulation.duration_s / med:.1f}× | {n} |")

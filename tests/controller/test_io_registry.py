@@ -28,12 +28,15 @@ def test_load_missing_file_is_a_user_error(tmp_path):
 
 
 def test_registry_names_and_needs():
-    for name in ("passive", "hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-delay"):
+    for name in ("passive", "hinf-printed", "hinf-printed-ideal-inverse", "active-hinf", "skyhook", "hinf-delay"):
         assert name in CONTROLLERS
     assert build_system_controller("passive") is None
-    assert not spec("passive").semi_active and spec("hinf").semi_active
-    assert spec("hinf-ideal-inverse").damper_side == "limiter+exact-inverse"
-    assert build_actuator("active-hinf") is not None and build_actuator("hinf") is None
+    assert not spec("passive").semi_active and spec("hinf-printed").semi_active
+    assert spec("hinf-printed-ideal-inverse").damper_side == "limiter+exact-inverse"
+    assert build_actuator("active-hinf") is not None and build_actuator("hinf-printed") is None
+    # hinf / hinf-ideal-inverse are observer chains (observer_study), registered beside these
+    from railmr_bringup.chains import chain_names
+    assert {"hinf", "hinf-ideal-inverse", "hinf-printed", "observer-skyhook"} <= set(chain_names())
     with pytest.raises(UnknownControllerError, match="known:"):
         spec("lqr")
 

@@ -1,4 +1,4 @@
-"""Reduced-budget acceptance of the observer chains (issue 4; docs/controller.md O1-O5).
+"""Reduced-budget acceptance of the observer chains (issue 4; docs/controller.md O1-O5, H13-H16).
 
 3 seeds x 5 s (warm-up as shipped), ANFIS, 50 ms. The full claim is the 20-seed table of
 docs/controller.md; the bounds here are that table's means with margins for the short runs.
@@ -12,7 +12,7 @@ CAR = ("yc", "phic", "thc")
 @pytest.fixture(scope="module")
 def results():
     from railmr_controller.semi_active_study import study
-    return study(["observer-skyhook", "hinf-observer"], [1, 2, 3], duration_s=5.0, procs=2)
+    return study(["observer-skyhook", "hinf-observer", "hinf"], [1, 2, 3], duration_s=5.0, procs=2)
 
 
 def _mean(res, name):
@@ -34,3 +34,13 @@ def test_hinf_observer_keeps_the_bogies(results):
         assert m[k] >= 4.0, (k, m[k])           # measured 9.1 / 11.2 / 9.3
     others = [v for k, v in m.items() if k not in CAR]
     assert min(others) >= -7.0, m              # measured -3.9 (tht1)
+
+
+def test_hinf_reduced_acceptance(results):
+    """``hinf``: the issue-4 acceptance (>= 25 % on each car-body axis over 20 seeds, bogies and
+    wheelsets <= 10 % worse), on the reduced budget with margins."""
+    m = _mean(results, "hinf")
+    for k in CAR:
+        assert m[k] >= 30.0, (k, m[k])     # measured 43.0 / 37.2 / 42.9
+    others = [v for k, v in m.items() if k not in CAR]
+    assert min(others) >= -8.0, m              # measured -3.0 (tht1)

@@ -25,9 +25,10 @@ def engine_result(params_file, controller: str, duration: float, seed: int):
 
 
 @pytest.mark.parametrize("controller,compose", [("test-linear", False), ("test-linear", True), ("hinf", False)],
-                         ids=["processes", "composed", "hinf-semi-active"])
+                         ids=["processes", "composed", "hinf"])
 def test_lockstep_graph_equals_engine(ros_env, params_file, tmp_path, controller, compose):
-    """``hinf`` is the paper's semi-active scenario: H-infinity, limiter, ANFIS, Bouc-Wen, 50 ms."""
+    """``hinf`` is the paper's semi-active scenario (H-infinity on the observer, limiter, ANFIS, Bouc-Wen,
+    50 ms): the system controller and the damper controller each run the 54-state observer in their own node."""
     out_json, out_npz = tmp_path / "run.json", tmp_path / "run.npz"
     cmd = [RAILMR, "launch", "--params", params_file, "--controller", controller, "--duration", DURATION,
            "--seed", SEED, "--json", out_json, "--npz", out_npz, "--quiet-nodes", "--ready-timeout", 120]

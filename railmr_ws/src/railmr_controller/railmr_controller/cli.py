@@ -15,8 +15,9 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="control_command", metavar="ACTION")
     s = sub.add_parser("synth", help="synthesise K_Y and K_L, verify their closed-loop norms, save")
     s.add_argument("--params", default=None, help="ROS 2 params YAML (default: the shipped railmr.yaml)")
-    s.add_argument("--variant", choices=("paper", "delay"), default="paper",
-                   help="paper: hinf (eqs 31-37 corrected); delay: hinf-delay (delay-aware)")
+    s.add_argument("--variant", choices=("paper", "delay", "semi-active"), default="paper",
+                   help="paper: hinf-printed (eqs 31-37 corrected); delay: hinf-delay (delay-aware); "
+                        "semi-active: hinf (re-synthesis for the MR damper on the observer, H13-H16)")
     s.add_argument("--out", default=None, help="save the design (npz + parameters) to FILE")
     s.add_argument("--json", default=None, help="write gamma / verified_norm per loop to FILE")
     s.add_argument("--plot", default="controller_bode.png", help="Bode plot PNG of K_Y and K_L")
@@ -73,7 +74,8 @@ def _fmt_pole(re: float, im: float) -> str:
 
 
 def bode_plot(design, path, f_min_hz: float = 0.01, f_max_hz: float = 500.0) -> None:
-    """Bode plot of K_Y and K_L (continuous and discrete), in N per m/s^2 and degrees."""
+    """Bode plot of K_Y and K_L (continuous and discrete), in N per m/s^2 (N per m/s for the
+    semi-active variant, which measures velocity) and degrees."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -88,7 +90,8 @@ def bode_plot(design, path, f_min_hz: float = 0.01, f_max_hz: float = 500.0) -> 
             h = K.freqresp(w)
             ax_m.loglog(f, np.abs(h), ls, color=color, label=f"{label} {kind}")
             ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ls, color=color)
-    ax_m.set_ylabel("|K| (N per m/s$^2$)")
+    # the semi-active design measures the damper-point velocity (H13), the others the acceleration
+    ax_m.set_ylabel("|K| (N per m/s)" if design.variant == "semi-active" else "|K| (N per m/s$^2$)")
     ax_p.set_ylabel("phase (deg)")
     ax_p.set_xlabel("frequency (Hz)")
     ax_m.grid(True, which="both", alpha=0.3)

@@ -26,7 +26,7 @@ LOOPS = ("yaw", "lateral")
 class HinfDesign:
     """K_Y and K_L as applied (N per m/s^2, ``u = K y``; eq-37 compensation included)."""
 
-    variant: str                                   # "paper" | "delay"
+    variant: str                                   # "paper" | "delay" | "semi-active"
     continuous: dict[str, StateSpaceController]   # {"yaw": K_Y, "lateral": K_L}
     discrete: dict[str, StateSpaceController]
     alpha: float

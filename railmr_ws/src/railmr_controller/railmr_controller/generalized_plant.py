@@ -26,7 +26,7 @@ Signs: ``u`` is the eq-(11) force on the car body (+y), ``w`` the bogie lateral 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -102,6 +102,18 @@ def lateral_model(vehicle, cp: ControllerParams, input_gain: float = 1.0) -> Des
     return DesignModel("lateral", A, B1, B2, Cp=Cp, Dp1=Dp1, Dp2=Dp2,
                        Cm=row1.copy(), Dm1=B1[0], Dm2=B2[0],
                        state_names=("yc_dot", "dyL", "thc_dot", "thc"))
+
+
+def damper_point_velocity_model(model: DesignModel, h2: float) -> DesignModel:
+    """The semi-active design (errata H13): measurement *and* performance are the car-body
+    lateral velocity at the damper points - ``l phi_c'`` for the yaw loop (state ``y_Yc'``),
+    ``y_c' - h2 theta_c'`` for the rolling pendulum - instead of the accelerations of eqs (31)/(34).
+    (In the chain the observer predicts this velocity from the four accelerometers.)"""
+    rows = np.zeros(model.n)
+    rows[0] = 1.0
+    if model.name == "lateral":
+        rows[2] = -h2
+    return replace(model, Cp=rows.copy(), Dp1=0.0, Dp2=0.0, Cm=rows.copy(), Dm1=0.0, Dm2=0.0)
 
 
 def pade(delay_s: float, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -220,22 +232,33 @@ def build_generalized_plants(vehicle, cp: ControllerParams, *, variant: str = "p
     the force weight ``cp.delay_force_weight`` (used as given, not inverted), a Padé
     model of the loop delay ``cp.design_delay_s`` at the plant input, and the design
     models' C2y per ``cp.delay_design_c2y``.
+    ``variant="semi-active"`` (the ``hinf`` chain, errata H13-H16): C2y per loop
+    (``cp.semi_yaw_design_c2y``, ``cp.semi_lateral_design_c2y``), the damper-point velocity as measurement and performance
+    (:func:`damper_point_velocity_model`), the weights ``cp.semi_*_weight`` used as given.
     The models use the printed input gains (B2Y = l^2/J_cz, B2L = 2/M_c); eq (37)'s
     alpha, beta are compensated when the controller is assembled (:mod:`.design`).
     """
     r = cp.weight_reading
-    mp = cp if variant == "paper" else cp.with_(design_c2y=cp.delay_design_c2y)
+    if variant == "semi-active":
+        my, ml = cp.with_(design_c2y=cp.semi_yaw_design_c2y), cp.with_(design_c2y=cp.semi_lateral_design_c2y)
+    else:
+        my = ml = cp if variant == "paper" else cp.with_(design_c2y=cp.delay_design_c2y)
     out = {}
     for name, model, wy, wu in (
-            ("yaw", yaw_model(vehicle, mp), cp.yaw_acc_weight, cp.yaw_force_weight),
-            ("lateral", lateral_model(vehicle, mp), cp.lateral_acc_weight, cp.lateral_force_weight)):
-        if variant == "paper":
+            ("yaw", yaw_model(vehicle, my), cp.yaw_acc_weight, cp.yaw_force_weight),
+            ("lateral", lateral_model(vehicle, ml), cp.lateral_acc_weight, cp.lateral_force_weight)):
+        if variant == "semi-active":
+            model = damper_point_velocity_model(model, vehicle.h2)
+            wy, wu = ((cp.semi_yaw_velocity_weight, cp.semi_yaw_force_weight) if name == "yaw" else
+                      (cp.semi_lateral_velocity_weight, cp.semi_lateral_force_weight))
+            acc_w, force_w, delay = make_weight(wy, "printed"), make_weight(wu, "printed"), 0.0
+        elif variant == "paper":
             acc_w, force_w, delay = make_weight(wy, r), make_weight(wu, r), 0.0
         elif variant == "delay":
             acc_w, force_w, delay = make_weight(wy, r), make_weight(cp.delay_force_weight, "printed"), \
                 cp.design_delay_s
         else:
-            raise ValueError(f"unknown H-infinity design variant {variant!r} (paper | delay)")
+            raise ValueError(f"unknown H-infinity design variant {variant!r} (paper | delay | semi-active)")
         out[name] = generalized_plant(model, acc_w, force_w, cp.force_scale_n, cp.sensor_noise_m_s2,
                                       delay_s=delay, pade_order=cp.pade_order)
     return out

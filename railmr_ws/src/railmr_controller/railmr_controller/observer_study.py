@@ -5,7 +5,13 @@ current rate limit, matching the replica inside the system controller, so they a
 here; ``railmr_bringup.chains`` registers them under their names (``railmr sim/compare``), and
 ``python -m railmr_controller.semi_active_study hinf-observer observer-skyhook`` runs their study.
 
-* ``hinf-observer``: the ``hinf`` H∞ controller (eqs 31-37, corrections H1-H11) fed with the
+* ``hinf`` (the paper's structure with corrections, errata H13-H16, A6): the semi-active H∞
+  re-synthesis (``railmr control synth --variant semi-active``) on the observer's damper-point
+  velocity predicted 50 ms ahead -> current shaping (a feasible current for the H∞ force, S1; its
+  low-pass off by default) -> limiter (eq 38) -> loop-trained ANFIS -> current rate limit (15 A/s, the
+  anti-chatter filter) -> MR damper;
+  ``hinf-ideal-inverse``: the same with the exact inverse instead of ANFIS;
+* ``hinf-observer``: the ``hinf-printed`` H∞ controller (eqs 31-37, corrections H1-H11) fed with the
   observer's accelerometers predicted 50 ms ahead -> limiter (eq 38, predicted piston velocity)
   -> ANFIS -> current rate limit (10 A/s) -> MR damper;
 * ``observer-skyhook`` (own design): current shaping (semi_active.py) with v_b, v_r from the
@@ -19,15 +25,20 @@ import copy
 def damper_overrides(name: str, cp) -> dict:
     """Damper-controller settings of an observer chain (the replica inside the system controller
     must use the same ones); ``cp`` is the :class:`ControllerParams` of the parameter file."""
-    rate = cp.hinf_observer_current_rate_a_per_s if name == "hinf-observer" else cp.observer_sky_current_rate_a_per_s
+    rate = {"hinf-observer": cp.hinf_observer_current_rate_a_per_s, "hinf": cp.semi_current_rate_a_per_s,
+            "hinf-ideal-inverse": cp.semi_current_rate_a_per_s}.get(name, cp.observer_sky_current_rate_a_per_s)
     return {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": rate}
 
 
-NAMES = ("hinf-observer", "observer-skyhook")
+NAMES = ("hinf", "hinf-ideal-inverse", "hinf-observer", "observer-skyhook")
 
 
-def build_observer_chain(name: str, mapping):
-    """An engine :class:`~railmr_bringup.engine.Chain` of ``name`` (one of :data:`NAMES`)."""
+def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
+    """An engine :class:`~railmr_bringup.engine.Chain` of ``name`` (one of :data:`NAMES`).
+
+    ``inverse`` overrides the damper side's inverse model (``anfis`` / ``exact``; default: ANFIS,
+    exact for ``hinf-ideal-inverse``). The ``hinf`` chains use the loop-trained ANFIS model
+    (``anfis.loop_model_file``, errata A6)."""
     from railmr_bringup.chains import _delay_steps, _dt, hinf_design_file, loop_params_from_mapping
     from railmr_bringup.engine import Chain
     from railmr_damper.bouc_wen import damper_params_from_mapping
@@ -43,12 +54,27 @@ def build_observer_chain(name: str, mapping):
     from .parameters import controller_params_from_mapping
     cp = controller_params_from_mapping(m)
     m["damper_controller"] = dict(m.get("damper_controller", {}), **damper_overrides(name, cp))
+    if name in ("hinf", "hinf-ideal-inverse"):
+        from railmr_damper.anfis import LOOP_MODEL_FILE
+        from railmr_damper.anfis_data import anfis_params_from_mapping
+        loop_file = anfis_params_from_mapping(m).loop_model_file or str(LOOP_MODEL_FILE)
+        m["anfis"] = dict(m.get("anfis", {}), model_file=loop_file)
+    inverse = inverse or ("exact" if name == "hinf-ideal-inverse" else "anfis")
     dt = _dt(m)
     lp = loop_params_from_mapping(m)
-    replica = make_damper_controller(m, dt=dt, overrides={"inverse": "anfis"})
-    damper = make_damper_controller(m, dt=dt, overrides={"inverse": "anfis"})
-    if name == "hinf-observer":
-        hinf = build_system_controller("hinf", m, design_file=hinf_design_file(m, "paper"))
+    replica = make_damper_controller(m, dt=dt, overrides={"inverse": inverse})
+    damper = make_damper_controller(m, dt=dt, overrides={"inverse": inverse})
+    if name in ("hinf", "hinf-ideal-inverse"):
+        # the semi-active H-infinity re-synthesis (errata H13-H16) on the observer's predicted
+        # damper-point velocity, its force turned into a feasible current (S1)
+        hinf = build_system_controller("hinf-printed", m, design_file=hinf_design_file(m, "semi-active"))
+        system = CurrentShapingController(
+            damper_params_from_mapping(m), velocity_estimator_params_from_mapping(m), dt,
+            predict_s=cp.semi_predict_s, leak_hz=cp.skyhook_leak_hz, clip=True,
+            current_lowpass_hz=cp.semi_current_lowpass_hz, current_rate_a_per_s=0.0, observer_replica=replica,
+            demand=hinf, demand_input="damper_point_velocity")
+    elif name == "hinf-observer":
+        hinf = build_system_controller("hinf-printed", m, design_file=hinf_design_file(m, "paper"))
         system = ObserverDemandController(replica, hinf=hinf)
     else:
         system = CurrentShapingController(

@@ -101,6 +101,23 @@ class ControllerParams:
     observer_sky_current_lowpass_hz: float = bounded(min=0, unit="Hz", default=3.0)
     observer_sky_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=15.0)
     hinf_observer_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=10.0)
+    #: semi-active H-infinity design (``hinf``, variant "semi-active", errata H13-H16): weights used as
+    #: given (not inverted) on the damper-point velocity (performance) and on the force
+    semi_yaw_velocity_weight: WeightParams = field(default_factory=lambda: WeightParams(45.0, (1.0,), (0.008, 1.0)))
+    semi_lateral_velocity_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(40.0, (1.0,), (0.008, 1.0)))
+    semi_yaw_force_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(1e-4, (1.59, 1.0), (0.000796, 1.0)))
+    semi_lateral_force_weight: WeightParams = field(
+        default_factory=lambda: WeightParams(1e-4, (0.0159, 1.0), (0.000796, 1.0)))
+    #: C2y of the semi-active design models, per loop (see design_c2y; H14)
+    semi_yaw_design_c2y: Literal["table", "zero"] = "zero"
+    semi_lateral_design_c2y: Literal["table", "zero"] = "table"
+    #: hinf chain (observer_study.py): prediction on top of the observer's 50 ms for the
+    #: current low-pass lag, shaping low-pass, damper-side coil-current rate limit
+    semi_predict_s: float = bounded(min=0, max=1, unit="s", default=0.0)
+    semi_current_lowpass_hz: float = bounded(min=0, unit="Hz", default=0.0)
+    semi_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=15.0)
 
     def with_(self, **changes) -> "ControllerParams":
         """A copy with some fields changed (for tests and studies)."""

@@ -6,19 +6,22 @@ for ``passive``: the passive vehicle runs with no components). The damper-side p
 ``railmr_damper``; :data:`CONTROLLERS` says which each name needs, so the chains can be
 composed (``railmr_bringup``):
 
-=====================  =====================  ==================================  ============
-name                   system controller      damper controller                   actuator
-=====================  =====================  ==================================  ============
-passive                none                   none                                none (C2y)
-hinf                   H∞ (paper structure)   limiter (eq 38) + ANFIS inverse      MR damper
-hinf-ideal-inverse     H∞ (paper structure)   limiter (eq 38) + exact inverse      MR damper
-active-hinf            H∞ (paper structure)   none                                 IdealActuator
-skyhook                skyhook (clipped)      limiter (eq 38) + ANFIS inverse      MR damper
-hinf-delay             delay-aware H∞         limiter (eq 38) + ANFIS inverse      MR damper
-active-hinf-delay      delay-aware H∞         none                                 IdealActuator
-predictive-skyhook     current shaping (sky)  limiter (eq 38) + ANFIS inverse      MR damper
-hinf-shaped            current shaping (H∞)   limiter (eq 38) + ANFIS inverse      MR damper
-=====================  =====================  ==================================  ============
+==========================  =====================  ==================================  ============
+name                        system controller      damper controller                   actuator
+==========================  =====================  ==================================  ============
+passive                     none                   none                                none (C2y)
+hinf-printed                H∞ (printed design)    limiter (eq 38) + ANFIS inverse      MR damper
+hinf-printed-ideal-inverse  H∞ (printed design)    limiter (eq 38) + exact inverse      MR damper
+active-hinf                 H∞ (printed design)    none                                 IdealActuator
+skyhook                     skyhook (clipped)      limiter (eq 38) + ANFIS inverse      MR damper
+hinf-delay                  delay-aware H∞         limiter (eq 38) + ANFIS inverse      MR damper
+active-hinf-delay           delay-aware H∞         none                                 IdealActuator
+predictive-skyhook          current shaping (sky)  limiter (eq 38) + ANFIS inverse      MR damper
+hinf-shaped                 current shaping (H∞)   limiter (eq 38) + ANFIS inverse      MR damper
+==========================  =====================  ==================================  ============
+
+``hinf`` and ``hinf-ideal-inverse`` (the semi-active H∞ re-synthesis on the Kalman observer,
+errata H13-H16) and the other observer chains are composed in :mod:`.observer_study`.
 """
 from __future__ import annotations
 
@@ -49,11 +52,12 @@ class ControllerSpec:
 
 CONTROLLERS: dict[str, ControllerSpec] = {s.name: s for s in (
     ControllerSpec("passive", "Table A1 passive viscous dampers (C2y), no control", "none", "none", "none"),
-    ControllerSpec("hinf", "H-infinity K_Y + K_L (eqs 31-37, corrected), MR dampers, ANFIS inverse",
+    ControllerSpec("hinf-printed", "H-infinity K_Y + K_L as printed (eqs 31-37, corrections H1-H12) -> limiter "
+                   "(eq 38, accelerometer velocity estimate) -> ANFIS -> MR dampers",
                    "hinf", "limiter+anfis", "mr-damper"),
-    ControllerSpec("hinf-ideal-inverse", "as hinf, exact inverse of the damper model instead of ANFIS",
+    ControllerSpec("hinf-printed-ideal-inverse", "as hinf-printed, exact inverse of the damper model instead of ANFIS",
                    "hinf", "limiter+exact-inverse", "mr-damper"),
-    ControllerSpec("active-hinf", "the hinf system controller on an ideal force actuator (no damper limits)",
+    ControllerSpec("active-hinf", "the hinf-printed system controller on an ideal force actuator (no damper limits)",
                    "hinf", "none", "ideal"),
     ControllerSpec("skyhook", "clipped skyhook on the car-body damper-point velocity, MR dampers",
                    "skyhook", "limiter+anfis", "mr-damper"),
@@ -64,7 +68,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {s.name: s for s in (
     ControllerSpec("predictive-skyhook", "own design: skyhook demand predicted 50 ms ahead -> smooth current -> "
                    "feasible force (semi_active.py), MR dampers, ANFIS inverse",
                    "predictive-skyhook", "limiter+anfis", "mr-damper"),
-    ControllerSpec("hinf-shaped", "the hinf H-infinity force as demand of the current-shaping controller "
+    ControllerSpec("hinf-shaped", "the hinf-printed H-infinity force as demand of the current-shaping controller "
                    "(semi_active.py), MR dampers, ANFIS inverse", "hinf-shaped", "limiter+anfis", "mr-damper"),
 )}
 
@@ -140,7 +144,7 @@ def _shaping_controller(name: str, params, design_file=None):
     mapping, pp, cp = _params(params)
     demand = None
     if spec(name).system == "hinf-shaped":
-        demand = build_system_controller("hinf", mapping, design_file=design_file)
+        demand = build_system_controller("hinf-printed", mapping, design_file=design_file)
     return CurrentShapingController(
         damper_params_from_mapping(mapping), velocity_estimator_params_from_mapping(mapping),
         pp.simulation.control_period_s, c_sky=cp.shaping_c_sky_n_s_per_m, predict_s=cp.shaping_predict_s,

@@ -42,6 +42,9 @@ import numpy as np
 from .baselines import drift_free_integrator
 
 
+DEMAND_INPUTS = ("accelerometers", "damper_point_velocity")
+
+
 class CurrentShapingController:
     """Semi-active controller: demand -> smooth current -> feasible force (damper convention)."""
 
@@ -49,7 +52,8 @@ class CurrentShapingController:
                  predict_s: float = 0.05, leak_hz: float = 0.1, clip: bool = False,
                  current_lowpass_hz: float = 5.0, current_rate_a_per_s: float = 50.0,
                  current_max_a: float | None = None, demand=None, demand_gain: float = 1.0,
-                 clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None, observer_replica=None):
+                 clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None, observer_replica=None,
+                 demand_input: str = "accelerometers"):
         from railmr_damper.velocity_estimator import VelocityEstimator
         self.p = damper_params
         self.dt = float(dt)
@@ -64,6 +68,12 @@ class CurrentShapingController:
         #: optional replica of the damper side (velocity_source = observer, observer_control.py):
         #: v_b and v_r then come from its Kalman-filter prediction (issue 4, O3), not v + tau a
         self.replica = observer_replica
+        #: with a replica and a demand controller, what the demand controller is fed (predicted
+        #: to when the force acts): "accelerometers" (eq 30) or "damper_point_velocity" (the
+        #: car-body lateral velocity at the damper points yc' +- l phic' - h2 thc', ``hinf``, H13)
+        if demand_input not in DEMAND_INPUTS:
+            raise ValueError(f"demand_input must be one of {DEMAND_INPUTS}, got {demand_input!r}")
+        self.demand_input = demand_input
         #: optional replica of the damper side's ANFIS inverse (an AnfisModel): the output
         #: force is then chosen so that ANFIS(v, v1, v2, F, F_prev) returns the wanted current
         self._anfis = None
@@ -147,7 +157,10 @@ class CurrentShapingController:
         self._vr_f = self.clp * self._vr_f + (1.0 - self.clp) * vr_hat
         if self.demand is not None and self.replica is not None:
             # H-infinity on the accelerometers predicted to when the force acts (O4)
-            y = ob.Cy @ x + ob._DF @ self.replica._f_hist[-1]
+            f_last = self.replica._f_hist[-1]
+            y = ob.Cy @ x + ob._DF @ f_last
+            if self.demand_input == "damper_point_velocity":
+                y[:2] = ob.carbody_rows @ x
             dem = self.demand_gain * np.asarray(self.demand.step(np.where(np.isfinite(y), y, 0.0)), dtype=float)
         elif self.demand is not None:
             dem = self.demand_gain * np.asarray(self.demand.step(acc), dtype=float)

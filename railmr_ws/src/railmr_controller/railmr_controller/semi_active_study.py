@@ -11,8 +11,8 @@ from multiprocessing import Pool
 
 import numpy as np
 
-DEFAULT_NAMES = ("hinf", "hinf-ideal-inverse", "active-hinf", "skyhook", "hinf-shaped", "predictive-skyhook",
-                 "hinf-observer", "observer-skyhook")
+DEFAULT_NAMES = ("hinf", "hinf-ideal-inverse", "hinf-printed", "hinf-printed-ideal-inverse", "active-hinf", "skyhook",
+                 "hinf-shaped", "predictive-skyhook", "hinf-observer", "observer-skyhook")
 
 
 def _mapping(duration_s=None):
@@ -42,7 +42,9 @@ def _job(args):
 
 def study(names, seeds, duration_s=None, procs=2) -> dict:
     from .registry import hinf_design
+    from railmr_bringup.chains import hinf_design_file
     hinf_design(_mapping(duration_s), "paper")   # synthesise once before forking
+    hinf_design_file(_mapping(duration_s), "semi-active")
     jobs = [(n, s, duration_s) for n in names for s in seeds]
     if procs > 1:
         with Pool(procs) as p:

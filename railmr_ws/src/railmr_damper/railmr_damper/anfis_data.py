@@ -39,6 +39,10 @@ class AnfisParams:
     data_displacement_amplitude_m: float = bounded(gt=0.0, default=0.040, unit="m")
     data_current_max_a: float = bounded(gt=0.0, default=1.0, unit="A")
     input_margin: float = bounded(min=0.0, default=0.1)
+    #: the loop-trained model (errata A6): file ("" = the shipped anfis_inverse_loop.npz) and the
+    #: track seeds of the vehicle runs whose piston velocity and current make its data
+    loop_model_file: str = ""
+    loop_seeds: tuple[int, ...] = (101, 102)
 
 
 def anfis_params_from_mapping(params) -> AnfisParams:

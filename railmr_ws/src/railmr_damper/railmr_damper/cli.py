@@ -45,6 +45,9 @@ def register(subparsers) -> None:
     q.add_argument("--params", help="parameter file (default: the shipped railmr.yaml)")
     q.add_argument("--epochs", type=int, help="override anfis.epochs")
     q.add_argument("--seed", type=int, help="override anfis.seed")
+    q.add_argument("--excitation", choices=("paper", "loop"), default="paper",
+                   help="paper: the 0-3 Hz random data of section 3.2.1 (the default model); loop: piston "
+                        "velocity and current of vehicle runs on anfis.loop_seeds (errata A6, the hinf chain's model)")
     q.set_defaults(func=cmd_train_anfis)
 
     q = sub.add_parser("estimator", help="velocity-estimator error on a passive run")
@@ -133,7 +136,17 @@ def cmd_train_anfis(args) -> int:
         cfg = dataclasses.replace(cfg, epochs=args.epochs)
     if args.seed is not None:
         cfg = dataclasses.replace(cfg, seed=args.seed)
-    data = make_training_data(damper, cfg)
+    if args.excitation == "loop":
+        # the vehicle loop's own excitation (errata A6); needs the plant and controllers
+        # (railmr_bringup, imported lazily like the nodes do)
+        from railmr_bringup.anfis_loop import loop_training_data
+        vbar = _tqdm(total=len(cfg.loop_seeds), desc="vehicle runs for the training data", unit="run")
+        try:
+            data = loop_training_data(raw, progress=lambda k, n: vbar.update(1))
+        finally:
+            vbar.close()
+    else:
+        data = make_training_data(damper, cfg)
     bar = _tqdm(total=cfg.epochs, desc="train ANFIS (hybrid epochs)", unit="epoch")
 
     def progress(epoch, total, rmse):

@@ -118,9 +118,13 @@
       data_displacement_amplitude_m: 0.040
       data_current_max_a: 1.0
       input_margin: 0.1            # inputs clipped to the training range +- 10 %
+      # loop-trained model (errata A6, used by the hinf chain): same network and training, data = the
+      # piston velocity and coil current of observer-skyhook runs (exact inverse) on these track seeds
+      loop_model_file: ""          # "" = railmr_damper/data/anfis_inverse_loop.npz
+      loop_seeds: [101, 102]       # not among the evaluation seeds 1-20
 
     controller:                    # system controllers, section 4.2 (eqs 30-37); docs/controller.md
-      default: hinf                # passive | hinf | hinf-ideal-inverse | active-hinf | skyhook | hinf-delay | active-hinf-delay
+      default: hinf                # passive | hinf | hinf-ideal-inverse | hinf-printed | active-hinf | skyhook | ... (railmr sim --help)
       alpha: 8.0                   # eq (37), as printed
       beta: 1.0                    # eq (37), as printed
       eq37_gain_compensation: true # K_L x 2/alpha, K_Y x 1/beta: the loop applied is the loop designed
@@ -164,6 +168,19 @@
       observer_sky_current_lowpass_hz: 3.0    # anti-chatter low-pass of the shaped current
       observer_sky_current_rate_a_per_s: 15.0 # damper-side coil-current rate limit, observer-skyhook
       hinf_observer_current_rate_a_per_s: 10.0  # damper-side coil-current rate limit, hinf-observer
+      # hinf (semi-active H-infinity re-synthesis, errata H13-H16): `railmr control synth --variant semi-active`.
+      #   Design on the semi-active plant (C2y = 0); measurement and performance = car-body lateral velocity
+      #   at the damper points (the observer predicts it from the four accelerometers); weights used as given:
+      #   (tuned on track seeds 21-24, not the evaluation seeds 1-20; docs/controller.md)
+      semi_yaw_velocity_weight:     {gain: 45.0,   num: [1.0],         den: [0.008, 1.0]}     # 20 Hz roll-off
+      semi_lateral_velocity_weight: {gain: 40.0,   num: [1.0],         den: [0.008, 1.0]}
+      semi_yaw_force_weight:        {gain: 1.0e-4, num: [1.59, 1.0],   den: [0.000796, 1.0]}  # rises 0.1 -> 200 Hz
+      semi_lateral_force_weight:    {gain: 1.0e-4, num: [0.0159, 1.0], den: [0.000796, 1.0]}  # rises 10 -> 200 Hz
+      semi_yaw_design_c2y: zero    # C2y in the semi-active design models (H14): zero (semi-active plant) | table
+      semi_lateral_design_c2y: table
+      semi_predict_s: 0.0          # prediction beyond the observer's 50 ms (for a current low-pass lag)
+      semi_current_lowpass_hz: 0.0 # low-pass of the shaped current (0 = off: the rate limit is the anti-chatter)
+      semi_current_rate_a_per_s: 15.0  # damper-side coil-current rate limit
 
     reliability:                   # faults (issue 7, docs/reliability.md); railmr_msgs_py/reliability.py
       sensor_timeout_s: 0.1        # damper controller: inputs older than this -> fail-safe current + ERROR

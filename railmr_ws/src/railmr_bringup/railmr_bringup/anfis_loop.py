@@ -1,0 +1,50 @@
+"""Training data for the ANFIS inverse from the vehicle loop itself (errata A6, issue 4).
+
+The paper trains ANFIS on a 0-3 Hz random piston motion of +-40 mm and a 0-1 A random
+current (section 3.2.1, :func:`railmr_damper.anfis_data.make_training_data`). In the vehicle
+loop the piston moves far less and the current follows a skyhook-like law, so that model is
+used mostly where it was not trained (measured: ANFIS costs 4-6 points of car-body RMS
+reduction against the exact inverse on the same demand). The loop-trained model keeps the
+network (inputs v_k, v_k-1, v_k-2, F_k, F_k-1; 32 rules) and the hybrid training, and
+changes only the excitation: the true piston velocity and the coil current of
+``observer-skyhook`` runs with the exact inverse on ``anfis.loop_seeds`` (both dampers,
+concatenated), the force from the same Bouc-Wen model. First half trains, second half checks,
+as in the paper. The seeds are not among the evaluation seeds 1-20.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+
+def loop_training_data(params: Mapping, seeds=None, progress=None):
+    """:class:`~railmr_damper.anfis_data.AnfisData` from vehicle runs (see the module text)."""
+    from railmr_controller.observer_study import build_observer_chain
+    from railmr_damper.anfis_data import AnfisData, anfis_inputs, anfis_params_from_mapping
+    from railmr_damper.bouc_wen import damper_params_from_mapping, simulate
+    from railmr_plant.parameters import plant_params_from_mapping
+
+    from .engine import run
+    cfg = anfis_params_from_mapping(params)
+    seeds = tuple(cfg.loop_seeds if seeds is None else seeds)
+    if not seeds:
+        raise ValueError("anfis.loop_seeds is empty")
+    pp = plant_params_from_mapping(params)
+    velocity, current = [], []
+    for k, seed in enumerate(seeds):
+        r = run(pp, build_observer_chain("observer-skyhook", params, inverse="exact"), seed=int(seed))
+        for j in range(r.piston_velocity_m_s.shape[1]):
+            velocity.append(r.piston_velocity_m_s[:, j])
+            current.append(r.current_a[:, j])
+        if progress is not None:
+            progress(k + 1, len(seeds))
+    v, cur = np.concatenate(velocity), np.concatenate(current)
+    damper = damper_params_from_mapping(params)
+    dt = pp.simulation.control_period_s
+    force = simulate(damper, dt, v, cur)
+    n = v.size
+    idx = np.arange(2, n)
+    return AnfisData(dt=dt, t=dt * np.arange(n), displacement_m=np.cumsum(v) * dt, velocity_m_s=v,
+                     current_a=cur, force_n=force, inputs=anfis_inputs(v, force), target_a=cur[2:],
+                     index=idx, n_train_rows=int(np.sum(idx < n // 2)))
