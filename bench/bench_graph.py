@@ -189,7 +189,8 @@ def bench(repeats: int = 3) -> list[str]:
         rt = bench_realtime(params, "hinf", 60.0, 50 if os.geteuid() == 0 else 0)
         lat = bench_latency(params, "hinf", 5000)
     lines = ["## ROS 2 graph (issue 5)", "",
-             f"Semi-active `hinf` chain (H∞ + limiter + ANFIS + Bouc–Wen, 50 ms), 1 kHz. Lock-step: 10 s of "
+             f"Semi-active `hinf` chain (H∞ on the Kalman observer in the system-controller node and again in the "
+             f"damper-controller node, current shaping, limiter, ANFIS, Bouc–Wen, 50 ms), 1 kHz. Lock-step: 10 s of "
              f"simulated time, median of {n} runs per layout. In-process engine on the same chain: "
              f"{eng:.0f} steps/s.", "",
              "| lock-step layout | wall time for 10 s simulated | steps/s | × real time | goal ≥ 2× |",

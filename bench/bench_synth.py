@@ -14,9 +14,10 @@ def bench(repeats: int) -> list[str]:
     cp = load_controller_params()
     lines = ["## H∞ synthesis (issue 4)", "",
              "Both loops (yaw K_Y, rolling pendulum K_L): γ bisection with SB10AD in a child process, each "
-             "candidate verified by a frequency sweep, then Tustin discretisation.", "",
+             "candidate verified by a frequency sweep, then Tustin discretisation. paper = `hinf-printed`, "
+             "delay = `hinf-delay`, semi-active = `hinf`.", "",
              "| variant | median wall time | runs | γ yaw | γ lateral |", "|---|---|---|---|---|"]
-    for variant in ("paper", "delay"):
+    for variant in ("paper", "delay", "semi-active"):
         ts, d = [], None
         for _ in range(3):
             t0 = time.perf_counter()
