@@ -20,27 +20,24 @@ def _mean(res, name):
     return {k: float(np.mean([r[k] for r in res[name]])) for k in keys}
 
 
-def test_observer_skyhook_reduced_acceptance(results):
-    m = _mean(results, "observer-skyhook")
+def _check(res, name, car_min, others_min):
+    """Each car-body axis reduced by at least ``car_min`` %, no other DOF worse than ``others_min`` %."""
+    m = _mean(res, name)
     for k in CAR:
-        assert m[k] >= 22.0, (k, m[k])          # measured 29.1 / 29.7 / 28.7
+        assert m[k] >= car_min, (k, m[k])
     others = [v for k, v in m.items() if k not in CAR]
-    assert min(others) >= -7.0, m              # measured -4.8 (tht1)
+    assert min(others) >= others_min, m
+
+
+def test_observer_skyhook_reduced_acceptance(results):
+    _check(results, "observer-skyhook", 22.0, -7.0)   # measured 29.1 / 29.7 / 28.7; -4.8 (tht1)
 
 
 def test_hinf_observer_keeps_the_bogies(results):
-    m = _mean(results, "hinf-observer")
-    for k in CAR:
-        assert m[k] >= 4.0, (k, m[k])           # measured 9.1 / 11.2 / 9.3
-    others = [v for k, v in m.items() if k not in CAR]
-    assert min(others) >= -7.0, m              # measured -3.9 (tht1)
+    _check(results, "hinf-observer", 4.0, -7.0)       # measured 9.1 / 11.2 / 9.3; -3.9 (tht1)
 
 
 def test_hinf_reduced_acceptance(results):
     """``hinf``: the issue-4 acceptance (>= 25 % on each car-body axis over 20 seeds, bogies and
     wheelsets <= 10 % worse), on the reduced budget with margins."""
-    m = _mean(results, "hinf")
-    for k in CAR:
-        assert m[k] >= 30.0, (k, m[k])     # measured 43.0 / 37.2 / 42.9
-    others = [v for k, v in m.items() if k not in CAR]
-    assert min(others) >= -8.0, m              # measured -3.0 (tht1)
+    _check(results, "hinf", 30.0, -8.0)               # measured 43.0 / 37.2 / 42.9; -3.0 (tht1)

@@ -21,8 +21,8 @@ import numpy as np
 def loop_training_data(params: Mapping, seeds=None, progress=None):
     """:class:`~railmr_damper.anfis_data.AnfisData` from vehicle runs (see the module text)."""
     from railmr_controller.observer_study import build_observer_chain
-    from railmr_damper.anfis_data import AnfisData, anfis_inputs, anfis_params_from_mapping
-    from railmr_damper.bouc_wen import damper_params_from_mapping, simulate
+    from railmr_damper.anfis_data import anfis_data_from_signals, anfis_params_from_mapping
+    from railmr_damper.bouc_wen import damper_params_from_mapping
     from railmr_plant.parameters import plant_params_from_mapping
 
     from .engine import run
@@ -34,17 +34,10 @@ def loop_training_data(params: Mapping, seeds=None, progress=None):
     velocity, current = [], []
     for k, seed in enumerate(seeds):
         r = run(pp, build_observer_chain("observer-skyhook", params, inverse="exact"), seed=int(seed))
-        for j in range(r.piston_velocity_m_s.shape[1]):
-            velocity.append(r.piston_velocity_m_s[:, j])
-            current.append(r.current_a[:, j])
+        velocity += list(r.piston_velocity_m_s.T)        # both dampers, one after the other
+        current += list(r.current_a.T)
         if progress is not None:
             progress(k + 1, len(seeds))
     v, cur = np.concatenate(velocity), np.concatenate(current)
-    damper = damper_params_from_mapping(params)
     dt = pp.simulation.control_period_s
-    force = simulate(damper, dt, v, cur)
-    n = v.size
-    idx = np.arange(2, n)
-    return AnfisData(dt=dt, t=dt * np.arange(n), displacement_m=np.cumsum(v) * dt, velocity_m_s=v,
-                     current_a=cur, force_n=force, inputs=anfis_inputs(v, force), target_a=cur[2:],
-                     index=idx, n_train_rows=int(np.sum(idx < n // 2)))
+    return anfis_data_from_signals(damper_params_from_mapping(params), dt, np.cumsum(v) * dt, v, cur)

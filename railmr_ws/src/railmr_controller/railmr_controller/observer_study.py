@@ -25,12 +25,18 @@ import copy
 def damper_overrides(name: str, cp) -> dict:
     """Damper-controller settings of an observer chain (the replica inside the system controller
     must use the same ones); ``cp`` is the :class:`ControllerParams` of the parameter file."""
-    rate = {"hinf-observer": cp.hinf_observer_current_rate_a_per_s, "hinf": cp.semi_current_rate_a_per_s,
-            "hinf-ideal-inverse": cp.semi_current_rate_a_per_s}.get(name, cp.observer_sky_current_rate_a_per_s)
+    if name in SEMI_ACTIVE_HINF:
+        rate = cp.semi_current_rate_a_per_s
+    elif name == "hinf-observer":
+        rate = cp.hinf_observer_current_rate_a_per_s
+    else:
+        rate = cp.observer_sky_current_rate_a_per_s
     return {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": rate}
 
 
-NAMES = ("hinf", "hinf-ideal-inverse", "hinf-observer", "observer-skyhook")
+#: the chains of the semi-active H-infinity re-synthesis (ANFIS / exact inverse)
+SEMI_ACTIVE_HINF = ("hinf", "hinf-ideal-inverse")
+NAMES = (*SEMI_ACTIVE_HINF, "hinf-observer", "observer-skyhook")
 
 
 def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
@@ -45,6 +51,7 @@ def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
     from railmr_damper.damper_controller import make_damper_controller, make_damper_pair
     from railmr_damper.velocity_estimator import velocity_estimator_params_from_mapping
 
+    from .io import load_design
     from .observer_control import ObserverDemandController
     from .registry import build_system_controller
     from .semi_active import CurrentShapingController
@@ -54,7 +61,7 @@ def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
     from .parameters import controller_params_from_mapping
     cp = controller_params_from_mapping(m)
     m["damper_controller"] = dict(m.get("damper_controller", {}), **damper_overrides(name, cp))
-    if name in ("hinf", "hinf-ideal-inverse"):
+    if name in SEMI_ACTIVE_HINF:
         from railmr_damper.anfis import LOOP_MODEL_FILE
         from railmr_damper.anfis_data import anfis_params_from_mapping
         loop_file = anfis_params_from_mapping(m).loop_model_file or str(LOOP_MODEL_FILE)
@@ -64,10 +71,10 @@ def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
     lp = loop_params_from_mapping(m)
     replica = make_damper_controller(m, dt=dt, overrides={"inverse": inverse})
     damper = make_damper_controller(m, dt=dt, overrides={"inverse": inverse})
-    if name in ("hinf", "hinf-ideal-inverse"):
+    if name in SEMI_ACTIVE_HINF:
         # the semi-active H-infinity re-synthesis (errata H13-H16) on the observer's predicted
         # damper-point velocity, its force turned into a feasible current (S1)
-        hinf = build_system_controller("hinf-printed", m, design_file=hinf_design_file(m, "semi-active"))
+        hinf = load_design(hinf_design_file(m, "semi-active")).system_controller("hinf")
         system = CurrentShapingController(
             damper_params_from_mapping(m), velocity_estimator_params_from_mapping(m), dt,
             predict_s=cp.semi_predict_s, leak_hz=cp.skyhook_leak_hz, clip=True,

@@ -156,11 +156,12 @@ class CurrentShapingController:
             vr_hat = vr + self.tau * ((ob.Cy @ x)[:2] - (ob.Cy @ x)[2:4])
         self._vr_f = self.clp * self._vr_f + (1.0 - self.clp) * vr_hat
         if self.demand is not None and self.replica is not None:
-            # H-infinity on the accelerometers predicted to when the force acts (O4)
-            f_last = self.replica._f_hist[-1]
-            y = ob.Cy @ x + ob._DF @ f_last
+            # H-infinity on the signals predicted to when the force acts: the accelerometers (O4) or
+            # the car-body damper-point velocities (H13); the demand controller reads the first two
             if self.demand_input == "damper_point_velocity":
-                y[:2] = ob.carbody_rows @ x
+                y = ob.carbody_rows @ x
+            else:
+                y = ob.Cy @ x + ob._DF @ self.replica._f_hist[-1]
             dem = self.demand_gain * np.asarray(self.demand.step(np.where(np.isfinite(y), y, 0.0)), dtype=float)
         elif self.demand is not None:
             dem = self.demand_gain * np.asarray(self.demand.step(acc), dtype=float)

@@ -88,6 +88,19 @@ def anfis_inputs(velocity_m_s: np.ndarray, force_n: np.ndarray) -> np.ndarray:
     return np.column_stack([v[2:], v[1:-1], v[:-2], f[2:], f[1:-1]])
 
 
+def anfis_data_from_signals(damper: BoucWenParams, dt: float, displacement_m, velocity_m_s,
+                            current_a) -> AnfisData:
+    """An :class:`AnfisData` set from a piston motion and a coil current: the force from the
+    forward model, the ANFIS rows, the first half of the record for training."""
+    v, cur = np.asarray(velocity_m_s, dtype=float), np.asarray(current_a, dtype=float)
+    force = simulate(damper, dt, v, cur)
+    n = v.size
+    idx = np.arange(2, n)
+    return AnfisData(dt=dt, t=dt * np.arange(n), displacement_m=np.asarray(displacement_m, dtype=float),
+                     velocity_m_s=v, current_a=cur, force_n=force, inputs=anfis_inputs(v, force),
+                     target_a=cur[2:], index=idx, n_train_rows=int(np.sum(idx < n // 2)))
+
+
 def make_training_data(damper: BoucWenParams, cfg: AnfisParams) -> AnfisData:
     """Generate the 20 s, 1 kHz data set of section 3.2.1 with the forward model."""
     dt = 1.0 / cfg.data_rate_hz
@@ -99,12 +112,7 @@ def make_training_data(damper: BoucWenParams, cfg: AnfisParams) -> AnfisData:
     ci, _ = band_limited(n, dt, cfg.data_band_hz, rng)
     cur = (ci - ci.min()) / (ci.max() - ci.min()) * cfg.data_current_max_a
     cur = np.clip(cur, damper.current_min_a, damper.current_max_a)
-    force = simulate(damper, dt, v, cur)
-    inputs = anfis_inputs(v, force)
-    idx = np.arange(2, n)
-    return AnfisData(dt=dt, t=dt * np.arange(n), displacement_m=x, velocity_m_s=v, current_a=cur,
-                     force_n=force, inputs=inputs, target_a=cur[2:], index=idx,
-                     n_train_rows=int(np.sum(idx < n // 2)))
+    return anfis_data_from_signals(damper, dt, x, v, cur)
 
 
 def force_tracking(damper: BoucWenParams, data: AnfisData, predicted_current_rows: np.ndarray) -> dict:
