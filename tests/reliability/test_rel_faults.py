@@ -176,7 +176,7 @@ def test_bad_configuration_fails_before_any_node(tmp_path, case):
 
 @pytest.mark.ros
 def test_lockstep_bags_bit_identical(ros_env, params_file, tmp_path):
-    bags = []
+    bags, logs = [], []
     for i in range(2):
         bag = tmp_path / f"bag{i}"
         p = subprocess.run(ns([RAILMR, "launch", "--params", params_file, "--controller", "skyhook", "--duration", 0.3,
@@ -184,6 +184,7 @@ def test_lockstep_bags_bit_identical(ros_env, params_file, tmp_path):
                            env=ros_env, capture_output=True, text=True, timeout=240)
         assert p.returncode == 0 and "run finished" in p.stderr, p.stderr
         bags.append(bag)
+        logs.append("\n".join(ln for ln in p.stderr.splitlines() if "recorder" in ln))
     from railmr_bringup import bag as B
     wall_clock = {"/diagnostics", "/railmr/ready"}           # timing statistics, pids
     runs = []
@@ -197,7 +198,7 @@ def test_lockstep_bags_bit_identical(ros_env, params_file, tmp_path):
     assert {"/clock", "/railmr/damper/force", "/railmr/damper_current_controller/commands",
             "/railmr/plant/state", "/railmr/accel/carbody_front"} <= set(runs[0])
     for topic in runs[0]:
-        assert len(runs[0][topic]) == len(runs[1][topic]) >= 310, topic
+        assert len(runs[0][topic]) == len(runs[1][topic]) >= 310, (topic, logs)   # the recorder says what it missed
         assert runs[0][topic] == runs[1][topic], topic                  # bit-identical payloads
     from railmr_msgs_py.convert import decode_current
     cur = np.array([decode_current(d)[1] for d in runs[0]["/railmr/damper_current_controller/commands"]])

@@ -10,6 +10,10 @@ Entry point ``railmr_recorder`` (``railmr launch --record DIR`` starts it with t
   lock-step nothing is lost: the plant waits for every role of ``graph.roles`` to be ready, and
   the recorder announces ``recorder`` on ``/railmr/ready`` only once every topic a running role
   publishes has a matched publisher (plus ``record.settle_s`` for the writers' side to match).
+* ``caught_up`` on ``/diagnostics`` (the plant outlives its run until it reads it): nothing received
+  for ``record.drain_idle_s`` and, in lock-step with the plant in the graph, every data topic of a
+  running role holds as many messages as the plant's final diagnostics say it published
+  (``published``); after ``record.drain_max_s`` the recorder gives up and logs what is missing.
 * Each channel is registered at its first message with the publishers' offered QoS
   (``get_publishers_info_by_topic``); the schema is the full ``ros2msg`` text (:mod:`.bag`).
 * Run parameters: controller, seed, mode, roles, git revision, params file path go into the
@@ -122,11 +126,25 @@ class RecorderNode(GraphNode):
         publish_state = bool(self.graph("publish_state"))
         self.subs = []
         self.received = 0
+        self.topic_counts: dict[str, int] = {}
+        # lock-step with the plant in the graph: every data topic carries one message per sample, so
+        # "caught up" means every expected topic holds as many messages as the plant published
+        # samples (a reliable reader holds back everything after a lost sample until the writer's
+        # next heartbeat repairs it: being idle alone is not enough, seen under CI load)
+        self.per_sample_topics: list[str] = []
+        self._wait_for_plant = self.graph("mode") == "lockstep" and T.PLANT in running
         for t in selected:
             sub = self.create_subscription(t.msg, t.name, self._make_cb(t), _sub_qos(t, depth), raw=True)
             self.subs.append(sub)
             if self._expect_publisher(t, running, publish_state):
                 self.require_input(sub)
+                if t.qos in (T.DATA, T.CLOCK):
+                    self.per_sample_topics.append(t.name)
+        self.plant_samples: int | None = None     # from the plant's final diagnostics (done=True)
+        self._plant_done_at: float | None = None
+        if self._wait_for_plant:
+            from diagnostic_msgs.msg import DiagnosticArray
+            self.create_subscription(DiagnosticArray, T.DIAGNOSTICS.name, self._on_diagnostics, T.qos(T.DIAG))
         self.settle_s = float(self._rec("settle_s"))
         self._last_rx = time.monotonic()
         self._idle_announced = True
@@ -164,6 +182,7 @@ class RecorderNode(GraphNode):
         writer = self.writer
         state = {"cid": None}
         data_topic = t not in (T.DIAGNOSTICS, T.READY)     # its own diagnostics do not count as traffic
+        counts, name = self.topic_counts, t.name
 
         def cb(data: bytes) -> None:
             now = time.time_ns()
@@ -172,6 +191,7 @@ class RecorderNode(GraphNode):
                 cid = state["cid"] = writer.add_topic(t.name, t.type, self._offered_qos(t))
             writer.write(cid, data, now)
             self.received += 1
+            counts[name] = counts.get(name, 0) + 1
             if data_topic:
                 self._last_rx = time.monotonic()
                 self._idle_announced = False
@@ -185,19 +205,69 @@ class RecorderNode(GraphNode):
             profiles = []
         return profiles or _contract_qos(t)
 
+    def _on_diagnostics(self, msg) -> None:
+        for st in msg.status:
+            if st.name != f"railmr/{T.PLANT}":
+                continue
+            values = {kv.key: kv.value for kv in st.values}
+            if values.get("done") == "True" and self._plant_done_at is None:
+                self._plant_done_at = time.monotonic()
+                diverged = values.get("diverged", "0") not in ("0", "")
+                # a diverged run stops mid-sample: its counts need not match, being idle is enough
+                self.plant_samples = None if diverged else int(values.get("published", "0"))
+                self._idle_announced = False            # re-evaluate (and announce) at once
+                missing = self.missing_samples()
+                if missing:
+                    self.get_logger().info(
+                        f"plant finished ({self.plant_samples} samples); still to arrive: "
+                        + ", ".join(f"{n} {k}" for n, k in missing.items()))
+
+    def missing_samples(self) -> dict[str, int]:
+        """Per expected topic, how many of the plant's samples have not arrived (lock-step, plant done)."""
+        if self.plant_samples is None:
+            return {}
+        return {n: self.plant_samples - self.topic_counts.get(n, 0) for n in self.per_sample_topics
+                if self.topic_counts.get(n, 0) < self.plant_samples}
+
+    def caught_up(self) -> bool:
+        """Nothing received for ``drain_idle_s`` and, in lock-step, the plant done and every expected
+        topic complete (or ``drain_max_s`` gone by since the plant finished: what is missing stays so)."""
+        now = time.monotonic()
+        if now - self._last_rx < float(self._rec("drain_idle_s")):
+            return False
+        if not self._wait_for_plant:
+            return True
+        if self._plant_done_at is None:
+            return False
+        return not self.missing_samples() or now - self._plant_done_at >= float(self._rec("drain_max_s"))
+
     def poll(self) -> None:
         super().poll()
         self.writer.maybe_flush()
-        # caught up (nothing received for drain_idle_s): say so at once on /diagnostics, so a launcher
-        # can wait for it before it stops the publishers (their unacknowledged samples die with them)
-        if not self._idle_announced and time.monotonic() - self._last_rx >= float(self._rec("drain_idle_s")):
+        # caught up: say so at once on /diagnostics, so a launcher can wait for it before it stops
+        # the publishers (their unacknowledged samples die with them)
+        if not self._idle_announced and self.caught_up():
             self._idle_announced = True
+            if self.plant_samples is not None:
+                missing = self.missing_samples()
+                waited = time.monotonic() - self._plant_done_at
+                if missing:
+                    self.get_logger().warning(
+                        f"gave up after {waited:.2f} s (record.drain_max_s); missing: "
+                        + ", ".join(f"{n} {k}" for n, k in missing.items()))
+                else:
+                    self.get_logger().info(f"every sample of {len(self.per_sample_topics)} topics recorded "
+                                           f"({waited:.2f} s after the plant finished)")
             self.publish_diagnostics()
 
     def status(self) -> dict:
         idle = time.monotonic() - self._last_rx
-        return {**super().status(), "messages": self.writer.message_count, "topics": len(self.writer.topics),
-                "idle_s": round(idle, 3), "caught_up": idle >= float(self._rec("drain_idle_s"))}
+        st = {**super().status(), "messages": self.writer.message_count, "topics": len(self.writer.topics),
+              "idle_s": round(idle, 3), "caught_up": self.caught_up()}
+        missing = self.missing_samples()
+        if missing:
+            st["missing_samples"] = sum(missing.values())
+        return st
 
     def close(self) -> Path:
         return self.writer.close()

@@ -322,7 +322,7 @@ class GraphNode(Node):
         return st
 
     def status(self) -> dict:
-        out: dict[str, Any] = {"ready": self._ready_sent, **self.counters}
+        out: dict[str, Any] = {"ready": self._ready_sent, "done": self.done, **self.counters}
         for k, st in self.timings.items():
             for sk, v in st.summary().items():
                 out[f"{k}.{sk}" if sk == "n" else f"{k}_ms.{sk}"] = v
@@ -343,9 +343,9 @@ class GraphNode(Node):
         self._diag_pub.publish(msg)
 
     def finish(self, code: int = 0) -> None:
-        self.publish_diagnostics()
         self.exit_code = code
         self.done = True
+        self.publish_diagnostics()          # the last status says done=True (the recorder waits for it)
 
     #: after ``done``, :func:`spin` keeps delivering until :meth:`linger_done` (at most this long)
     max_linger_s = 0.0

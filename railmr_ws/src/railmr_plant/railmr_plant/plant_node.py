@@ -177,6 +177,7 @@ class PlantNode(GraphNode):
             r["accelerations"][k], r["accelerometers"][k] = out.accelerations, sens
             r["piston_displacement_m"][k], r["piston_velocity_m_s"][k] = out.piston_displacement_m, out.piston_velocity_m_s
         self.expect_ns = ns
+        self.count("published")                 # samples per output topic (the recorder checks its counts)
 
     def _apply(self, force: np.ndarray) -> None:
         p = self.plant
