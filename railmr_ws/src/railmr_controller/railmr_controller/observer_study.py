@@ -79,7 +79,7 @@ def build_observer_chain(name: str, mapping, *, inverse: str | None = None):
             damper_params_from_mapping(m), velocity_estimator_params_from_mapping(m), dt,
             predict_s=cp.semi_predict_s, leak_hz=cp.skyhook_leak_hz, clip=True,
             current_lowpass_hz=cp.semi_current_lowpass_hz, current_rate_a_per_s=0.0, observer_replica=replica,
-            demand=hinf, demand_input="damper_point_velocity")
+            demand=hinf, demand_input="damper_point_velocity", allocation_yaw_weight=cp.semi_yaw_priority)
     elif name == "hinf-observer":
         hinf = build_system_controller("hinf-printed", m, design_file=hinf_design_file(m, "paper"))
         system = ObserverDemandController(replica, hinf=hinf)

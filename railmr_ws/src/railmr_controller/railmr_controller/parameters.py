@@ -118,6 +118,9 @@ class ControllerParams:
     semi_predict_s: float = bounded(min=0, max=1, unit="s", default=0.0)
     semi_current_lowpass_hz: float = bounded(min=0, unit="Hz", default=0.0)
     semi_current_rate_a_per_s: float = bounded(min=0, unit="A/s", default=15.0)
+    #: yaw priority of the joint allocation of the two dampers' forces inside their bounds
+    #: (semi_active.allocate_forces; 1 = each damper clipped alone, the shipped setting)
+    semi_yaw_priority: float = bounded(gt=0, max=100, default=1.0)
 
     def with_(self, **changes) -> "ControllerParams":
         """A copy with some fields changed (for tests and studies)."""

@@ -45,6 +45,35 @@ from .baselines import drift_free_integrator
 DEMAND_INPUTS = ("accelerometers", "damper_point_velocity")
 
 
+def allocate_forces(demand, boxes, yaw_weight: float) -> np.ndarray:
+    """The two damper forces in their boxes closest to ``demand`` in the weighted norm
+    ``(F1 + F2 - s)^2 + w (F1 - F2 - y)^2``, s / y the demand's sum (lateral) and difference (yaw).
+
+    ``w = 1`` is each force clipped to its own box. A 2-variable box QP: the unconstrained
+    optimum, else the best of the four edge optima."""
+    d = np.asarray(demand, dtype=float)
+    s, y, w = d[0] + d[1], d[0] - d[1], float(yaw_weight)
+    q11, q12 = 1.0 + w, 1.0 - w
+    b1, b2 = s + w * y, s - w * y
+    (l1, h1), (l2, h2) = boxes
+    det = q11 * q11 - q12 * q12
+    f1, f2 = (q11 * b1 - q12 * b2) / det, (q11 * b2 - q12 * b1) / det
+    if l1 <= f1 <= h1 and l2 <= f2 <= h2:
+        return np.array([f1, f2])
+    best, best_c = None, math.inf
+    for e1 in (l1, h1):
+        e2 = min(max((b2 - q12 * e1) / q11, l2), h2)
+        c = (e1 + e2 - s) ** 2 + w * (e1 - e2 - y) ** 2
+        if c < best_c:
+            best, best_c = (e1, e2), c
+    for e2 in (l2, h2):
+        e1 = min(max((b1 - q12 * e2) / q11, l1), h1)
+        c = (e1 + e2 - s) ** 2 + w * (e1 - e2 - y) ** 2
+        if c < best_c:
+            best, best_c = (e1, e2), c
+    return np.array(best)
+
+
 class CurrentShapingController:
     """Semi-active controller: demand -> smooth current -> feasible force (damper convention)."""
 
@@ -53,7 +82,7 @@ class CurrentShapingController:
                  current_lowpass_hz: float = 5.0, current_rate_a_per_s: float = 50.0,
                  current_max_a: float | None = None, demand=None, demand_gain: float = 1.0,
                  clip_lowpass_hz: float = 0.0, roll_comp: float = 0.0, anfis=None, observer_replica=None,
-                 demand_input: str = "accelerometers"):
+                 demand_input: str = "accelerometers", allocation_yaw_weight: float = 1.0):
         from railmr_damper.velocity_estimator import VelocityEstimator
         self.p = damper_params
         self.dt = float(dt)
@@ -74,6 +103,11 @@ class CurrentShapingController:
         if demand_input not in DEMAND_INPUTS:
             raise ValueError(f"demand_input must be one of {DEMAND_INPUTS}, got {demand_input!r}")
         self.demand_input = demand_input
+        if not allocation_yaw_weight > 0:
+            raise ValueError(f"allocation_yaw_weight must be > 0, got {allocation_yaw_weight!r}")
+        #: weight of the yaw (difference) part of the demand in the joint allocation of the two
+        #: dampers' forces (:func:`allocate_forces`); 1 = each damper's demand clipped alone
+        self.allocation_yaw_weight = float(allocation_yaw_weight)
         #: optional replica of the damper side's ANFIS inverse (an AnfisModel): the output
         #: force is then chosen so that ANFIS(v, v1, v2, F, F_prev) returns the wanted current
         self._anfis = None
@@ -109,6 +143,12 @@ class CurrentShapingController:
         self._vr_f = np.zeros(2)
         self._vh = [[0.0, 0.0], [0.0, 0.0]]
         self._fprev = [0.0, 0.0]
+
+    def force_box(self, v: float) -> tuple[float, float]:
+        """Signed force range of a damper at piston velocity ``v`` (saturated loop, I_lo..I_hi)."""
+        flo = self._fz[0] + self._cv[0] * abs(v)
+        fhi = self._fz[-1] + self._cv[-1] * abs(v)
+        return (flo, fhi) if v >= 0 else (-fhi, -flo)
 
     def current_for(self, force_n: float, speed_m_s: float) -> float:
         f = self._fz + self._cv * abs(speed_m_s)
@@ -168,6 +208,8 @@ class CurrentShapingController:
         else:
             dem = self.c_sky * vb_hat
         self.demand_n = dem
+        if self.allocation_yaw_weight != 1.0:
+            dem = allocate_forces(dem, [self.force_box(v) for v in self._vr_f], self.allocation_yaw_weight)
         out = np.zeros(2)
         for j in range(2):
             target = dem[j]

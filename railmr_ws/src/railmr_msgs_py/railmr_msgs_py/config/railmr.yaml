@@ -181,6 +181,7 @@
       semi_predict_s: 0.0          # prediction beyond the observer's 50 ms (for a current low-pass lag)
       semi_current_lowpass_hz: 0.0 # low-pass of the shaped current (0 = off: the rate limit is the anti-chatter)
       semi_current_rate_a_per_s: 15.0  # damper-side coil-current rate limit
+      semi_yaw_priority: 1.0       # weight of the yaw part where a damper bound is hit (1 = clip each damper; >1 trades lateral for yaw)
 
     reliability:                   # faults (issue 7, docs/reliability.md); railmr_msgs_py/reliability.py
       sensor_timeout_s: 0.1        # damper controller: inputs older than this -> fail-safe current + ERROR
