@@ -48,10 +48,13 @@ def test_command_shape_and_limits(anfis_controller):
         assert np.all(cmd.desired_force_n >= lo - 1e-9) and np.all(cmd.desired_force_n <= hi + 1e-9)
 
 
-def test_ideal_inverse_reproduces_the_desired_force_exactly():
-    """Measured velocity + the actuator's own state + exact inverse: F_actuator = F_desired."""
-    act = MRDamperPair(P, DT)
-    dc = ExactInverseDamperController(P, DT, actuator=act, config=DamperControllerParams(
+@pytest.mark.parametrize("n_per_bogie", [1, 2])
+def test_ideal_inverse_reproduces_the_desired_force_exactly(n_per_bogie):
+    """Measured velocity + the actuator's own state + exact inverse: F_actuator = F_desired, also
+    with two dampers per bogie (forces per bogie, each damper given half)."""
+    p = dataclasses.replace(P, dampers_per_bogie=n_per_bogie)
+    act = MRDamperPair(p, DT)
+    dc = ExactInverseDamperController(p, DT, actuator=act, config=DamperControllerParams(
         inverse="exact", velocity_source="measured", state_source="actuator"))
     assert dc.needs_measured_velocity
     rng = np.random.default_rng(1)
@@ -63,8 +66,23 @@ def test_ideal_inverse_reproduces_the_desired_force_exactly():
         f = act.step(np.zeros(2), v[k], cmd.current_a)
         err.append(f - cmd.desired_force_n)
     assert np.max(np.abs(err)) < 1e-6
+    assert np.max(np.abs(dc.force_bounds_n)) > 2500.0 * n_per_bogie      # the bounds scale with n
     with pytest.raises(RailmrUserError):
         dc.step(np.zeros(4), np.zeros(2))
+
+
+def test_dampers_per_bogie_scale_the_anfis_controller_exactly():
+    """ANFIS sees one damper's share: n dampers and n x the active force give the same current."""
+    one = make_damper_controller(RAW, overrides={"velocity_source": "measured"})
+    raw2 = dict(RAW, damper=dict(RAW["damper"], dampers_per_bogie=2))
+    two = make_damper_controller(raw2, overrides={"velocity_source": "measured"})
+    rng = np.random.default_rng(4)
+    for k in range(400):
+        v, fa = 0.1 * np.sin(0.01 * k + np.array([0.0, 1.0])), rng.normal(0, 3e3, 2)
+        c1 = one.step(np.zeros(4), fa, piston_velocity_m_s=v)
+        c2 = two.step(np.zeros(4), 2.0 * fa, piston_velocity_m_s=v)
+        np.testing.assert_allclose(c2.current_a, c1.current_a, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(c2.desired_force_n, 2.0 * c1.desired_force_n, rtol=1e-12)
 
 
 def test_model_state_tracks_the_actuator_with_true_velocity():

@@ -86,6 +86,8 @@ class CurrentShapingController:
         from railmr_damper.velocity_estimator import VelocityEstimator
         self.p = damper_params
         self.dt = float(dt)
+        #: forces are per bogie: ``dampers_per_bogie`` dampers in parallel, one current each bogie
+        self.n_par = int(damper_params.dampers_per_bogie)
         self.c_sky, self.tau, self.clip = float(c_sky), float(predict_s), bool(clip)
         self.i_lo = damper_params.current_min_a
         self.i_hi = min(damper_params.current_max_a, current_max_a or damper_params.current_max_a)
@@ -146,8 +148,8 @@ class CurrentShapingController:
 
     def force_box(self, v: float) -> tuple[float, float]:
         """Signed force range of a damper at piston velocity ``v`` (saturated loop, I_lo..I_hi)."""
-        flo = self._fz[0] + self._cv[0] * abs(v)
-        fhi = self._fz[-1] + self._cv[-1] * abs(v)
+        flo = self.n_par * (self._fz[0] + self._cv[0] * abs(v))
+        fhi = self.n_par * (self._fz[-1] + self._cv[-1] * abs(v))
         return (flo, fhi) if v >= 0 else (-fhi, -flo)
 
     def current_for(self, force_n: float, speed_m_s: float) -> float:
@@ -215,7 +217,7 @@ class CurrentShapingController:
             target = dem[j]
             if self.clip and target * self._vr_f[j] <= 0.0:
                 target = 0.0
-            i_star = self.current_for(target, vr_hat[j])
+            i_star = self.current_for(target / self.n_par, vr_hat[j])   # one damper's share
             i_f = self.lp * self.current[j] + (1.0 - self.lp) * i_star
             i_new = min(max(i_f, self.current[j] - self.di), self.current[j] + self.di)
             i_new = min(max(i_new, self.i_lo), self.i_hi)
@@ -228,7 +230,7 @@ class CurrentShapingController:
             f = force(self.p, self._z[j], v, i_new)
             if self._anfis is not None:
                 f = self._anfis_force(j, v, i_new, f)
-            out[j] = f
+            out[j] = self.n_par * f
             self._i_prev[j] = i_new
             self._vh[j] = [v, self._vh[j][0]]
             self._fprev[j] = f

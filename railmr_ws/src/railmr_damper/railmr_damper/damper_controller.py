@@ -22,6 +22,9 @@ Finite but absurd inputs are bounded (accelerations +-200 m/s^2, velocity +-5 m/
 active force clipped by eq 38, ANFIS inputs clipped to the training range), so the
 current leaving :meth:`step` is always finite and inside ``[I_min, I_max]``.
 
+With ``damper.dampers_per_bogie = n`` the forces (active, desired, bounds, model) are per bogie,
+n times one damper's; the inverse model is given one damper's share, F_d / n.
+
 Both classes implement ``railmr_plant.interfaces.DamperController``.
 """
 from __future__ import annotations
@@ -113,6 +116,9 @@ class _BaseDamperController:
                  observer: PlantObserver | None = None, delay_steps: tuple[int, int] = (0, 0)):
         self.damper = damper
         self.dt = float(dt)
+        #: dampers in parallel per bogie (one command each bogie): forces here are per bogie, the
+        #: inverse model and the damper model work per damper (x n, / n; exact for n = 1)
+        self.n_per_bogie = int(damper.dampers_per_bogie)
         self.config = config or DamperControllerParams()
         if self.config.state_source == "actuator" and actuator is None:
             raise RailmrUserError("damper_controller.state_source = actuator needs the actuator object")
@@ -136,7 +142,7 @@ class _BaseDamperController:
         self._v_hist = [[0.0, 0.0], [0.0, 0.0]]   # per damper: v_{k-1}, v_{k-2} (m/s)
         self._f_prev = [0.0, 0.0]                 # per damper: F_d,k-1 (N)
         self.bad_input_count = 0
-        self.force_bounds_n = np.zeros((2, 2))    # last (F_min, F_max) per damper
+        self.force_bounds_n = np.zeros((2, 2))    # last (F_min, F_max) per bogie (eq 38)
         self.model_force_n = np.zeros(2)          # model force with the chosen current
         self._cur_f = [self.damper.current_min_a] * 2
         self._observed = False
@@ -172,7 +178,7 @@ class _BaseDamperController:
             v_mm = min(max(float(v_m[j]), -vl), vl) * MM
             mdl.advance_to(j, v_mm)
             mdl.i[j] = mdl.effective_current(j, float(i_now[j]))
-            self._f_obs[j] = _force_mm(mdl.k, mdl.z[j], v_mm, mdl.i[j])
+            self._f_obs[j] = self.n_per_bogie * _force_mm(mdl.k, mdl.z[j], v_mm, mdl.i[j])
         mdl.started = True
         n = sum(self.delay_steps)
         forces = np.vstack([self._f_obs, self._f_hist[1:]]) if n > 0 else self._f_hist[:0]
@@ -211,13 +217,14 @@ class _BaseDamperController:
             self.model.sync_from(self.actuator)
         vl = MODEL_VELOCITY_LIMIT_M_S
         k = self.model.k
+        n_par = self.n_per_bogie
         currents, desired = [0.0, 0.0], [0.0, 0.0]
         for j in range(2):
             v = min(max(v_use[j], -vl), vl)
             v_mm = v * MM
             self.model.advance_to(j, v_mm)
             z = self.model.z[j]
-            f_lo, f_hi = _force_mm(k, z, v_mm, i_lo), _force_mm(k, z, v_mm, i_hi)
+            f_lo, f_hi = n_par * _force_mm(k, z, v_mm, i_lo), n_par * _force_mm(k, z, v_mm, i_hi)
             lo, hi = (f_lo, f_hi) if f_lo <= f_hi else (f_hi, f_lo)
             self.force_bounds_n[j] = lo, hi
             if bad:
@@ -225,7 +232,7 @@ class _BaseDamperController:
             else:
                 a = float(fa[j])
                 fd = (hi if a >= hi else (lo if a <= lo else a)) if cfg.limiter else a
-                cur = self._inverse(j, z, v, fd)
+                cur = self._inverse(j, z, v, fd / n_par)    # one damper's share of the bogie force
                 cur = i_lo if not cur == cur else (i_lo if cur < i_lo else (i_hi if cur > i_hi else cur))
             if self._cur_lp and not bad:
                 cur = self._cur_lp * self._cur_f[j] + (1.0 - self._cur_lp) * cur
@@ -236,9 +243,9 @@ class _BaseDamperController:
             currents[j], desired[j] = cur, fd
             i_eff = self.model.effective_current(j, cur)
             self.model.i[j] = i_eff
-            self.model_force_n[j] = _force_mm(k, z, v_mm, i_eff)
+            self.model_force_n[j] = n_par * _force_mm(k, z, v_mm, i_eff)
             self._v_hist[j] = [v, self._v_hist[j][0]]
-            self._f_prev[j] = fd
+            self._f_prev[j] = fd / n_par                  # ANFIS input F_d,k-1, per damper
         self.model.started = True
         if self.observer is not None:
             self._f_hist[:-1], self._c_hist[:-1] = self._f_hist[1:], self._c_hist[1:]

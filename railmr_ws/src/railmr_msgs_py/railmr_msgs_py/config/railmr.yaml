@@ -87,7 +87,7 @@
       current_min_a: 0.0
       current_max_a: 1.2
       driver_time_constant_s: 0.0  # first-order current-driver lag (0 = ideal driver)
-      dampers_per_bogie: 1
+      dampers_per_bogie: 1         # MR dampers in parallel at each bogie, one current (forces per bogie; docs/damper.md)
 
     velocity_estimator:            # piston velocity from the accelerometers only (section 4.3)
       cutoff_hz: 0.05              # H(s) = s/(s+wc)^2 (order 2, drift free) or 1/(s+wc) (order 1)
