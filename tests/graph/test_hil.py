@@ -28,7 +28,24 @@ def expected_currents(params_file, acc: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def test_controller_side_against_standin_bench(ros_env, params_file, tmp_path):
+@pytest.fixture
+def bench_params(params_file, tmp_path):
+    """The graph parameters with a long sensor watchdog. The stand-in bench waits for each
+    sample's command before it sends the next (a DAQ streams instead), so a stall of the loaded
+    test machine longer than ``sensor_timeout_s`` (0.1 s) trips the damper controller's watchdog
+    (seen under CI load at sample 28): its fail-safe commands take the next samples' stamps, the
+    bench's next samples are then superseded and never answered. The watchdog has its own tests
+    (tests/reliability/test_rel_watchdog.py); here it must stay out of the way."""
+    import yaml
+    doc = yaml.safe_load(params_file.read_text())
+    doc["/**"]["ros__parameters"].setdefault("reliability", {})["sensor_timeout_s"] = 10.0
+    path = tmp_path / "bench_params.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_controller_side_against_standin_bench(ros_env, bench_params, tmp_path):
+    params_file = bench_params
     out = tmp_path / "bench.json"
     p = subprocess.run(ns([sys.executable, HERE / "standin_bench.py", "--params", params_file,
                            "--samples", 300, "--out", out]),
