@@ -29,7 +29,7 @@ class LaunchProcess:
     def _read(self):
         for line in self.proc.stderr:
             self.lines.append(line)
-            if "graph connected" in line:
+            if line.startswith("railmr launch: graph connected"):   # the launcher's line, not the plant's log
                 self.connected.set()
         self.connected.set()             # EOF: wake up the waiter either way
 

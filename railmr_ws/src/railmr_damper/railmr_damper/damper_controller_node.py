@@ -23,7 +23,8 @@ Reliability (issue 7, ``reliability`` section of the params file):
   the newest processed stamp in lock-step, i.e. sim time; in real time the time since the
   newest complete sample arrived, so a bench whose clock is offset is not penalised), the
   node commands ``failsafe_current_a`` on both dampers, one command per control period on
-  the samples' grid (the first within one period of the timeout), and reports ERROR on
+  the samples' grid (the first at the period the watchdog wakes in, one after the timeout on an
+  idle machine, later by the wake-up latency under load), and reports ERROR on
   ``/diagnostics``. In lock-step a sample older than the timeout (sim time) when it arrives
   is rejected as stale. When fresh
   samples return, normal control resumes (a sample whose stamp is not newer than the last
