@@ -244,7 +244,19 @@ class Replayer:
             self.stats.wall_s = time.monotonic() - t0
             if self.wait_for and self.compare:
                 self._compare()
+            self._wait_acked()
             return self.stats
         finally:
             self.ex.remove_node(self.node)
             self.node.destroy_node()
+
+    def _wait_acked(self, budget_s: float = 5.0) -> None:
+        """Before the writers go away: every reliable subscriber has acknowledged every sample (a
+        reader that lost one holds back the later ones until the next heartbeat repairs the gap,
+        and samples not yet repaired would die with this process; docs/recording.md)."""
+        from rclpy.duration import Duration
+        end = time.monotonic() + budget_s
+        late = [t for t, pub in self.pubs.items()
+                if not pub.wait_for_all_acked(Duration(nanoseconds=int(max(end - time.monotonic(), 0.0) * 1e9)))]
+        if late:
+            self.log(f"replay: not every sample acknowledged within {budget_s:g} s on {', '.join(late)}")
