@@ -106,3 +106,30 @@ def test_diverged_plant_and_realtime_need_only_idle(recorder):
     rt = recorder(mode="realtime", drain_max_s=30.0)
     idle(rt)
     assert rt.caught_up()                        # free-running: samples may be skipped by design
+
+
+@pytest.mark.parametrize("mode,roles,keep_all", [
+    ("lockstep", "[plant,system_controller,recorder]", True),
+    ("lockstep", "[plant,system_controller]", False),
+    ("realtime", "[plant,system_controller,recorder]", False)])
+def test_data_writers_keep_all_only_in_a_recorded_lockstep_graph(tmp_path, monkeypatch, mode, roles, keep_all):
+    """A keep-last writer overwrites samples a lagging recorder has not acknowledged (seen: one
+    active_force sample of 600 lost under load), so recorded lock-step writers are KEEP_ALL; in
+    real time the contract's keep-last stays (a recorder must not hold up the loop)."""
+    import rclpy
+    from rclpy.qos import HistoryPolicy
+    from railmr_msgs_py.node_runtime import GraphNode
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = GraphNode("system_controller", context=ctx, cli_args=[
+            "--ros-args", "-p", f"graph.mode:={mode}", "-p", f"graph.roles:={roles}"])
+        qos = node.data_writer_qos()
+        assert qos.reliability.name == "RELIABLE"
+        assert (qos.history == HistoryPolicy.KEEP_ALL) == keep_all
+        if not keep_all:
+            assert qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 100
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()

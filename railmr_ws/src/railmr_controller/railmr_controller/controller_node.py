@@ -27,7 +27,7 @@ class SystemControllerNode(GraphNode):
         if self.controller is not None:
             self.controller.reset()
         qos = T.qos(T.DATA)
-        self.pub = self.require_output(self.create_publisher(T.ACTIVE_FORCE.msg, T.ACTIVE_FORCE.name, qos),
+        self.pub = self.require_output(self.create_publisher(T.ACTIVE_FORCE.msg, T.ACTIVE_FORCE.name, self.data_writer_qos()),
                                        T.ACTIVE_FORCE)
         self.writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("effort",))
         self.collector = StampCollector(4)

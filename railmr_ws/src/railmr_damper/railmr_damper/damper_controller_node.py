@@ -69,10 +69,10 @@ class DamperControllerNode(GraphNode):
         self.timeout_ns = timeout_ns
         self.accel_limit, self.force_limit = rel.max_abs_accel_m_s2, rel.max_abs_force_n
         self.measure_latency = not self.lockstep
-        qos = T.qos(T.DATA)
-        self.cur_pub = self.require_output(self.create_publisher(T.CURRENT_COMMAND.msg, T.CURRENT_COMMAND.name, qos),
+        qos, wqos = T.qos(T.DATA), self.data_writer_qos()
+        self.cur_pub = self.require_output(self.create_publisher(T.CURRENT_COMMAND.msg, T.CURRENT_COMMAND.name, wqos),
                                            T.CURRENT_COMMAND)
-        self.des_pub = self.create_publisher(T.DESIRED_FORCE.msg, T.DESIRED_FORCE.name, qos)
+        self.des_pub = self.create_publisher(T.DESIRED_FORCE.msg, T.DESIRED_FORCE.name, wqos)
         self.des_w = JointStateEncoder(T.DESIRED_FORCE.frame_id, ("effort", "velocity"))
         self.collector = StampCollector(5)
         self._stamp_guards = [self.stamp_guard() for _ in range(5)]

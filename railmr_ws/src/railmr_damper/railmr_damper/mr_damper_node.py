@@ -55,7 +55,7 @@ class MRDamperNode(GraphNode):
         dt_ns = period_ns(float(section(self.params_mapping(), "simulation")["control_period_s"]))
         self.delay_ns, self.tol_ns = int(chain.actuation_delay_steps) * dt_ns, dt_ns // 2
         qos = T.qos(T.DATA)
-        self.pub = self.require_output(self.create_publisher(T.DAMPER_FORCE.msg, T.DAMPER_FORCE.name, qos),
+        self.pub = self.require_output(self.create_publisher(T.DAMPER_FORCE.msg, T.DAMPER_FORCE.name, self.data_writer_qos()),
                                        T.DAMPER_FORCE)
         self.writer = JointStateEncoder(T.DAMPER_FORCE.frame_id, ("effort",))
         rel = self.reliability

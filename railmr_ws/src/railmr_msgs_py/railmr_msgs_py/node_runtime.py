@@ -240,6 +240,20 @@ class GraphNode(Node):
         now = self.now_ns()
         return None if now == 0 and self.lockstep else now
 
+    def data_writer_qos(self):
+        """QoS of this node's data writers: the contract's, but KEEP_ALL in a recorded lock-step graph.
+
+        A reliable keep-last-100 writer overwrites samples a lagging recorder has not acknowledged
+        yet, and the lock-step loop is paced by the plant, not by the recorder (seen under load: one
+        ``/railmr/control/active_force`` sample of 600 lost). KEEP_ALL keeps each sample until every
+        reader has it (the writer blocks instead), so recording can slow the loop but not lose data.
+        In real time the contract's keep-last stays: a recorder must not hold up the control loop."""
+        qos = T.qos(T.DATA)
+        if self.lockstep and T.RECORDER in (self.graph("roles") or []):
+            from rclpy.qos import HistoryPolicy
+            qos.history = HistoryPolicy.KEEP_ALL
+        return qos
+
     def stamp_guard(self) -> "R.StampGuard":
         return R.StampGuard(int(self.reliability.max_stamp_lead_s * 1e9))
 

@@ -32,7 +32,8 @@ class SensorDelayNode(GraphNode):
         self.delay_steps = int(chain.sensing_delay_steps)
         self.delays = [StampDelay(self.delay_steps * dt_ns, dt_ns // 2) for _ in T.ACCELEROMETERS]
         qos = T.qos(T.DATA)
-        self.pubs = [self.require_output(self.create_publisher(t.msg, t.name, qos), t) for t in T.ACCEL_DELAYED_TOPICS]
+        self.pubs = [self.require_output(self.create_publisher(t.msg, t.name, self.data_writer_qos()), t)
+                     for t in T.ACCEL_DELAYED_TOPICS]
         self.writers = [ImuEncoder(t.frame_id) for t in T.ACCEL_DELAYED_TOPICS]
         self._stamp_guards = [self.stamp_guard() for _ in T.ACCEL_TOPICS]
         self.accel_limit = self.reliability.max_abs_accel_m_s2

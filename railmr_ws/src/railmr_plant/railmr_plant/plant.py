@@ -54,12 +54,21 @@ class Plant:
         self.divergence_limit = divergence_limit
         self.reset()
 
-    @property
-    def _forcing(self) -> np.ndarray:
-        """Per-period track forcing (computed on first use; the passive fast path never needs it)."""
-        if self._forcing_cache is None:
-            self._forcing_cache = self.discrete.track_forcing(self.track.w)
-        return self._forcing_cache
+    #: periods of track forcing computed at a time (a 10 s run with its 5 s run-in is one block)
+    FORCING_BLOCK = 65536
+
+    def _forcing_row(self, row: int) -> np.ndarray:
+        """Track forcing of period ``row`` (computed a block at a time on first use; the passive
+        fast path never needs it). One block, not the whole run: for a 3600 s run the whole
+        (n, 34) array is ~1 GB and took over 10 s inside the first step under load, during which
+        the plant could not answer a stop signal (seen: SIGINT and SIGTERM ignored until SIGKILL)."""
+        b = row // self.FORCING_BLOCK
+        cache = self._forcing_cache
+        if cache is None or cache[0] != b:
+            lo = b * self.FORCING_BLOCK
+            hi = min(lo + self.FORCING_BLOCK, self.track.w.shape[0] - 1)
+            cache = self._forcing_cache = (b, self.discrete.track_forcing(self.track.w[lo:hi + 1]))
+        return cache[1][row - b * self.FORCING_BLOCK]
 
     def reset(self) -> None:
         self.state = self.discrete.initial_state()
@@ -93,7 +102,7 @@ class Plant:
         u = -np.asarray(damper_force_n, dtype=float)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
             raise ValueError(f"damper forces must be 2 finite numbers, got {damper_force_n!r}")
-        self.state = self.discrete.Phi @ self.state + self.discrete.Gamma_u @ u + self._forcing[self._row()]
+        self.state = self.discrete.Phi @ self.state + self.discrete.Gamma_u @ u + self._forcing_row(self._row())
         self.last_force = u
         self.k += 1
         try:
