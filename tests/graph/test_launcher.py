@@ -16,9 +16,14 @@ pytestmark = pytest.mark.ros
 
 
 class LaunchProcess:
-    """``railmr launch`` in the background, its stderr collected line by line."""
+    """``railmr launch`` in the background, its stderr collected line by line. Every instance
+    is stopped at the end of its test (:func:`_stop_leftovers`), also when an assertion failed
+    first: a failed test once left a 3600 s graph running, loading the rest of the suite."""
+
+    running: list = []
 
     def __init__(self, cmd, env):
+        LaunchProcess.running.append(self)
         self.proc = subprocess.Popen(ns(cmd), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                      text=True)
         self.lines: list[str] = []
@@ -44,6 +49,23 @@ class LaunchProcess:
         rc = self.proc.wait(timeout=timeout)
         self.thread.join(timeout=5)
         return rc
+
+
+@pytest.fixture(autouse=True)
+def _stop_leftovers():
+    yield
+    while LaunchProcess.running:
+        lp = LaunchProcess.running.pop()
+        if lp.proc.poll() is None:
+            pids = lp.pids()
+            lp.proc.send_signal(signal.SIGINT)          # the launcher stops its nodes
+            try:
+                lp.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                lp.proc.kill()
+            for pid in pids.values():
+                if _alive(pid):
+                    os.kill(pid, signal.SIGKILL)
 
 
 def _alive(pid: int) -> bool:
