@@ -383,6 +383,13 @@ class Launcher:
                 break
             if sig != signal.SIGINT:
                 bad.extend(f"node '{n}' did not stop on SIGINT (sent {signal.Signals(sig).name})" for n, _ in alive)
+            if sig == signal.SIGTERM:      # first ask the stuck nodes for their stacks (faulthandler, on stderr)
+                for _, p in alive:
+                    try:
+                        p.send_signal(signal.SIGUSR1)
+                    except ProcessLookupError:
+                        pass
+                time.sleep(0.3)
             for _, p in alive:
                 try:
                     p.send_signal(sig)

@@ -348,6 +348,9 @@ def main(argv: list[str] | None = None) -> int:
     params_file = args.params_file or _params_file_from(argv)
     ros_argv = [argv[0]] + (argv[argv.index("--ros-args"):] if "--ros-args" in argv else [])
     install_signal_handlers()
+    import faulthandler
+    import signal
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # stacks on request (the launcher, if stuck)
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:

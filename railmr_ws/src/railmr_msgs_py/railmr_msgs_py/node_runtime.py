@@ -435,6 +435,12 @@ def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str
     from rclpy.signals import SignalHandlerOptions
     argv = list(sys.argv if argv is None else argv)
     install_signal_handlers()
+    import faulthandler
+    # a node that does not stop: SIGUSR1 prints every thread's stack (the launcher sends it before
+    # it escalates to SIGTERM / SIGKILL), and a teardown that hangs longer than TEARDOWN_LIMIT_S
+    # prints the stacks and exits (seen once: a node not stopping within 11 s of SIGINT at the end
+    # of a run; where it was stuck was not captured)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     code = 0
@@ -450,8 +456,14 @@ def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str
         spin(nodes)
         code = max((n.exit_code for n in nodes), default=0)
     finally:
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
         for n in nodes:
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
+
+
+#: longest a node's teardown (destroy the nodes, rclpy shutdown) may take before it is cut short
+TEARDOWN_LIMIT_S = 5.0
