@@ -216,11 +216,9 @@ class RecorderNode(GraphNode):
                 # a diverged run stops mid-sample: its counts need not match, being idle is enough
                 self.plant_samples = None if diverged else int(values.get("published", "0"))
                 self._idle_announced = False            # re-evaluate (and announce) at once
-                missing = self.missing_samples()
-                if missing:
-                    self.get_logger().info(
-                        f"plant finished ({self.plant_samples} samples); still to arrive: "
-                        + ", ".join(f"{n} {k}" for n, k in missing.items()))
+                if self.missing_samples():
+                    self.get_logger().info(f"plant finished ({self.plant_samples} samples); still to arrive: "
+                                           f"{self._missing_text()}")
 
     def missing_samples(self) -> dict[str, int]:
         """Per expected topic, how many of the plant's samples have not arrived (lock-step, plant done)."""
@@ -228,6 +226,9 @@ class RecorderNode(GraphNode):
             return {}
         return {n: self.plant_samples - self.topic_counts.get(n, 0) for n in self.per_sample_topics
                 if self.topic_counts.get(n, 0) < self.plant_samples}
+
+    def _missing_text(self) -> str:
+        return ", ".join(f"{n} {k}" for n, k in self.missing_samples().items())
 
     def caught_up(self) -> bool:
         """Nothing received for ``drain_idle_s`` and, in lock-step, the plant done and every expected
@@ -249,12 +250,10 @@ class RecorderNode(GraphNode):
         if not self._idle_announced and self.caught_up():
             self._idle_announced = True
             if self.plant_samples is not None:
-                missing = self.missing_samples()
                 waited = time.monotonic() - self._plant_done_at
-                if missing:
+                if self.missing_samples():
                     self.get_logger().warning(
-                        f"gave up after {waited:.2f} s (record.drain_max_s); missing: "
-                        + ", ".join(f"{n} {k}" for n, k in missing.items()))
+                        f"gave up after {waited:.2f} s (record.drain_max_s); missing: {self._missing_text()}")
                 else:
                     self.get_logger().info(f"every sample of {len(self.per_sample_topics)} topics recorded "
                                            f"({waited:.2f} s after the plant finished)")
@@ -336,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from railmr_msgs_py.errors import is_user_error
-    from railmr_msgs_py.node_runtime import set_ros_defaults
+    from railmr_msgs_py.node_runtime import register_stack_dump, set_ros_defaults
     set_ros_defaults()
     argv = list(sys.argv if argv is None else argv)
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -348,9 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     params_file = args.params_file or _params_file_from(argv)
     ros_argv = [argv[0]] + (argv[argv.index("--ros-args"):] if "--ros-args" in argv else [])
     install_signal_handlers()
-    import faulthandler
-    import signal
-    faulthandler.register(signal.SIGUSR1, all_threads=True)   # stacks on request (the launcher, if stuck)
+    register_stack_dump()
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:

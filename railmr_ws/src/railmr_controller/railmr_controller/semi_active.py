@@ -60,18 +60,9 @@ def allocate_forces(demand, boxes, yaw_weight: float) -> np.ndarray:
     f1, f2 = (q11 * b1 - q12 * b2) / det, (q11 * b2 - q12 * b1) / det
     if l1 <= f1 <= h1 and l2 <= f2 <= h2:
         return np.array([f1, f2])
-    best, best_c = None, math.inf
-    for e1 in (l1, h1):
-        e2 = min(max((b2 - q12 * e1) / q11, l2), h2)
-        c = (e1 + e2 - s) ** 2 + w * (e1 - e2 - y) ** 2
-        if c < best_c:
-            best, best_c = (e1, e2), c
-    for e2 in (l2, h2):
-        e1 = min(max((b1 - q12 * e2) / q11, l1), h1)
-        c = (e1 + e2 - s) ** 2 + w * (e1 - e2 - y) ** 2
-        if c < best_c:
-            best, best_c = (e1, e2), c
-    return np.array(best)
+    edges = [(e1, min(max((b2 - q12 * e1) / q11, l2), h2)) for e1 in (l1, h1)]
+    edges += [(min(max((b1 - q12 * e2) / q11, l1), h1), e2) for e2 in (l2, h2)]
+    return np.array(min(edges, key=lambda e: (e[0] + e[1] - s) ** 2 + w * (e[0] - e[1] - y) ** 2))
 
 
 class CurrentShapingController:

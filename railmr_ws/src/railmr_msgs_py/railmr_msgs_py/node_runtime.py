@@ -429,6 +429,13 @@ def spin(nodes: Sequence, *, executor=None, max_idle_s: float = 0.05, linger_s: 
         ex.shutdown() if hasattr(ex, "shutdown") else None
 
 
+def register_stack_dump() -> None:
+    """SIGUSR1 prints every thread's stack to stderr (``faulthandler``, works while the main thread
+    is stuck in C): the launcher sends it to a node that did not stop before it escalates."""
+    import faulthandler
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+
+
 def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str = "railmr") -> int:
     """Run the node(s) made by ``factories`` (each ``f() -> GraphNode``) in this process."""
     set_ros_defaults()
@@ -436,11 +443,9 @@ def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str
     argv = list(sys.argv if argv is None else argv)
     install_signal_handlers()
     import faulthandler
-    # a node that does not stop: SIGUSR1 prints every thread's stack (the launcher sends it before
-    # it escalates to SIGTERM / SIGKILL), and a teardown that hangs longer than TEARDOWN_LIMIT_S
-    # prints the stacks and exits (seen once: a node not stopping within 11 s of SIGINT at the end
-    # of a run; where it was stuck was not captured)
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    register_stack_dump()
+    # a teardown that hangs longer than TEARDOWN_LIMIT_S prints the stacks and exits (seen once: a
+    # node not stopping within 11 s of SIGINT at the end of a run; where it was stuck was not captured)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     code = 0
