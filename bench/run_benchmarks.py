@@ -126,7 +126,7 @@ def extra_sections():
     for key, mod in (("semi", "bench.bench_semi"), ("synth", "bench.bench_synth"),
                      ("graph", "bench.bench_graph"), ("recorder", "bench.bench_recorder"),
                      ("live", "bench.bench_live"), ("hil", "bench.bench_hil"),
-                     ("sweep", "bench.bench_sweep")):
+                     ("sweep", "bench.bench_sweep"), ("batch", "bench.bench_batch")):
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError:
@@ -147,6 +147,18 @@ def _sections(path: Path) -> dict[str, list[str]]:
             out[cur] = []
         if cur is not None:
             out[cur].append(line)
+    return out
+
+
+def _header(path: Path) -> list[str]:
+    """The lines of an existing BENCHMARKS.md before its first ``## `` section."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        if line.startswith("## "):
+            break
+        out.append(line)
     return out
 
 
@@ -187,9 +199,14 @@ def main() -> int:
         print(f"bench: {key} ...", file=sys.stderr)
         loads.append(f"{key} {os.getloadavg()[0]:.1f}")
         new = fn(args.repeats)
+        if only:        # the file's header names another invocation: this section says where it was measured
+            new = [new[0], "", f"Measured by `bench/run_benchmarks.py --only {key}` on {datetime.date.today().isoformat()}, "
+                   f"git {rev or 'unknown'}, load average (1 min) {os.getloadavg()[0]:.1f} at its end. Machine: "
+                   f"{machine()}.{_scheduling_note()}", *new[1:]]
         kept[new[0]] = new
-    # with --only, the sections not run now stay as they were in the file
-    lines = [ln.replace("{LOADS}", ", ".join(loads)) for ln in lines]
+    # with --only, the sections not run now stay as they were in the file, under the file's own header
+    header = _header(Path(args.out)) if only else None
+    lines = header if header else [ln.replace("{LOADS}", ", ".join(loads)) for ln in lines]
     lines += [ln for block in kept.values() for ln in block]
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out}", file=sys.stderr)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 from sweep_support import mini_plan
 
@@ -76,3 +77,22 @@ def test_checks_before_any_task(tmp_path):
     with pytest.raises(MeasuredTrackError, match="too short"):
         mini_plan(overrides={"track.spectrum": "measured", "track.measured_file": str(short),
                              "simulation.warmup_s": 1.0})
+
+
+def test_a_task_runs_its_seeds_together_and_each_row_is_its_own_run():
+    """The runner batches a task's seeds on the kernel (run_many): each row equals the seed run alone to
+    rounding (1e-9); above the hunting speed every seed of the task is its own 'diverged' row."""
+    from sweep_support import assert_equal_runs, serial_reference
+
+    from railmr_bringup.sweep.runner import run_task
+    plan = mini_plan(controllers=("hinf",), speeds=(300.0, 600.0), seeds=(1, 2, 3), duration=5.0, seeds_per_task=3)
+    tasks = [t for t in plan.tasks if t["controller"] == "hinf"]
+    rows = {t["speed_kmh"]: run_task(t) for t in tasks}
+    ok, bad = pd.DataFrame(rows[300.0]), pd.DataFrame(rows[600.0])
+    assert list(ok["seed"]) == [1, 2, 3] and (ok["status"] == "ok").all()
+    assert ok["build_s"].iloc[1:].eq(0.0).all() and (ok["wall_s"] > 0).all()
+    want = serial_reference(mini_plan(controllers=("hinf",), speeds=(300.0,), seeds=(1, 2, 3), duration=5.0,
+                                      seeds_per_task=3))
+    assert_equal_runs(ok, want[want.controller == "hinf"], rtol=1e-9)
+    assert list(bad["seed"]) == [1, 2, 3] and (bad["status"] == "diverged").all()
+    assert bad["message"].str.contains("600 km/h").all() and bad["rms_yc"].isna().all()

@@ -5,9 +5,12 @@ default). A worker builds each chain once and reuses it for every seed of that c
 set (building the ``hinf`` chain solves two Riccati equations, ~1 s; a kernel chain then runs the
 whole period loop in one compiled call, :mod:`railmr_loop.kernels`), and returns what the caller's
 ``reduce(job, result)`` keeps of each run (by default the RMS / peak-to-peak metrics), so the full
-time series do not cross process boundaries. Each run is exactly the per-seed
-:func:`railmr_loop.engine.run` (the same chain objects, reset per run): the results are identical to
-running the seeds one by one (tests/loop/test_batch.py).
+time series do not cross process boundaries. The seeds of a kernel observer chain (``hinf`` and the
+other chains :mod:`railmr_loop.kernels` compiles) with the same parameters run together, one matrix
+product over the seeds per product of the period loop (:func:`railmr_loop.kernels.components.run_many`):
+equal to the per-seed :func:`railmr_loop.engine.run` to rounding (~1e-11 relative; the sums inside the
+products are in another order). Every other chain runs seed by seed, exactly the per-seed run (the
+same chain objects, reset per run). tests/loop/test_batch.py checks both.
 """
 from __future__ import annotations
 
@@ -69,13 +72,33 @@ def _run_job(job: Job, reduce: Callable[[Job, RunResult], object], kernels: bool
     return reduce(job, run(job.params.plant, chain_for(job, kernels), seed=job.seed))
 
 
+def _run_jobs(jobs: Sequence[Job], reduce: Callable[[Job, RunResult], object], kernels: bool) -> list:
+    """``_run_job`` of each job; the seeds of a kernel observer chain with the same parameters run
+    together (:func:`railmr_loop.kernels.components.run_many`)."""
+    out: list = [None] * len(jobs)
+    groups: dict = {}
+    for i, j in enumerate(jobs):
+        groups.setdefault((j.chain, j.params, j.design), []).append(i)
+    for idx in groups.values():
+        first = jobs[idx[0]]
+        chain = chain_for(first, kernels)
+        if kernels and len(idx) > 1 and chain.semi_active and chain.fused is not None:
+            from .kernels.components import run_many
+            for i, res in zip(idx, run_many(first.params.plant, chain, [jobs[i].seed for i in idx])):
+                out[i] = reduce(jobs[i], res)
+        else:
+            for i in idx:
+                out[i] = _run_job(jobs[i], reduce, kernels)
+    return out
+
+
 def _worker_init() -> None:
     limit_blas_threads()
 
 
 def _run_chunk(args):
     jobs, reduce, kernels = args
-    return [_run_job(j, reduce, kernels) for j in jobs]
+    return _run_jobs(jobs, reduce, kernels)
 
 
 def _chunks(jobs: Sequence[Job], n: int) -> list[list[Job]]:
@@ -101,18 +124,19 @@ def run_batch(jobs: Iterable[Job], *, workers: int | None = None,
     if not jobs:
         return []
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    if workers == 1:
-        out = []
-        for i, j in enumerate(jobs):
-            out.append(_run_job(j, reduce, kernels))
-            if progress:
-                progress(i + 1, len(jobs))
-        return out
-    n = chunk or max(1, -(-len(jobs) // (workers * 4)))
-    chunks = _chunks(jobs, n)
     index = {id(j): i for i, j in enumerate(jobs)}
     out: list = [None] * len(jobs)
     done = 0
+    if workers == 1:
+        for c in _chunks(jobs, chunk or 8):
+            for j, r in zip(c, _run_jobs(c, reduce, kernels)):
+                out[index[id(j)]] = r
+            done += len(c)
+            if progress:
+                progress(done, len(jobs))
+        return out
+    n = chunk or max(1, -(-len(jobs) // (workers * 4)))
+    chunks = _chunks(jobs, n)
     ctx = mp.get_context("fork")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
         futures = {pool.submit(_run_chunk, (c, reduce, kernels)): c for c in chunks}

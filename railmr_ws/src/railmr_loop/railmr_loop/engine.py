@@ -79,6 +79,14 @@ class _Delay:
 _BLAS_LIMITED = False
 
 
+def limit_blas_once() -> None:
+    """BLAS single-threaded in this process (:func:`railmr_msgs_py.process.limit_blas_threads`), once."""
+    global _BLAS_LIMITED
+    if not _BLAS_LIMITED:
+        limit_blas_threads()
+        _BLAS_LIMITED = True
+
+
 def run(params: PlantParams, chain: Chain, seed: int | None = None,
         progress: Callable[[int, int], None] | None = None, *, sample_after_force: bool = False) -> RunResult:
     """Simulate one run; samples with t >= 0 are recorded (the warm-up is not).
@@ -92,10 +100,7 @@ def run(params: PlantParams, chain: Chain, seed: int | None = None,
 
     BLAS runs single-threaded in this process from the first run on (results independent of the
     core count, as the CLI and the nodes run: :func:`railmr_msgs_py.process.limit_blas_threads`)."""
-    global _BLAS_LIMITED
-    if not _BLAS_LIMITED:
-        limit_blas_threads()
-        _BLAS_LIMITED = True
+    limit_blas_once()
     plant = Plant(params, semi_active=chain.semi_active, seed=seed)
     if not chain.semi_active:
         return _run_passive(plant, chain)

@@ -11,8 +11,9 @@ task (the executor reports it; its part is not written, so a rerun tries it agai
 Row columns (:data:`METRIC_COLUMNS` and the rest): ``controller, speed_kmh``, one column per varied key,
 ``seed, status, message``, ``rms_<dof>, p2p_<dof>`` (17 DOFs, SI), ``cc_p95_<point>, cc_max_<point>,
 wz_<point>`` (front, centre, rear; NaN for runs shorter than the 5 s window of EN 12299),
-``wall_s`` (the run and its metrics), ``build_s`` (building the chain and loading its compiled kernels,
-0 when the worker had it already), ``worker, host, pid``, ``variation, truth_key``.
+``wall_s`` (the run and its metrics; a batched task's run time shared equally by its seeds), ``build_s``
+(building the chain and loading its compiled kernels, on the task's first row; 0 when the worker had it
+already), ``worker, host, pid``, ``variation, truth_key``.
 
 Per worker process: BLAS single-threaded (:class:`SweepWorkerPlugin` on every Dask worker, and
 :func:`railmr_loop.engine.run` itself), so the results do not depend on the number of cores; the
@@ -32,7 +33,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from railmr_loop.batch import Job, chain_for
 from railmr_loop.engine import run
-from railmr_loop.kernels.components import warm_up
+from railmr_loop.kernels.components import run_many, warm_up
 from railmr_loop.params import RailmrParams
 from railmr_loop.results import comfort_metrics, metrics
 from railmr_msgs_py.process import limit_blas_threads
@@ -108,22 +109,42 @@ def run_task(task: dict) -> list[dict]:
     passive = name == "passive"
     where = {"worker": worker_name(), "host": socket.gethostname(), "pid": os.getpid()}
     rows = []
-    for seed in task["seeds"]:
-        job = Job(name, truth, int(seed), design=None if passive or design == truth else design)
-        t0 = time.perf_counter()
-        chain = chain_for(job)
-        if chain.info.get("kernels") and name not in _WARM:
-            warm_up(chain)
-            _WARM.add(name)
+    seeds = [int(q) for q in task["seeds"]]
+    t0 = time.perf_counter()
+    chain = chain_for(Job(name, truth, seeds[0], design=None if passive or design == truth else design))
+    if chain.info.get("kernels") and name not in _WARM:
+        warm_up(chain)
+        _WARM.add(name)
+    build_s = time.perf_counter() - t0
+    batched = _batched(truth, chain, seeds)
+    for i, seed in enumerate(seeds):
         t1 = time.perf_counter()
+        if batched is not None:
+            result = batched[0][i]
         try:
-            result = run(truth.plant, chain, seed=int(seed))
+            if batched is None:
+                result = run(truth.plant, chain, seed=seed)
             status, message, values = "ok", "", run_metrics(truth, result)
         except PlantDivergedError as exc:
             status, message, values = "diverged", str(exc), _nan_metrics()
         t2 = time.perf_counter()
+        wall = t2 - t1 + (batched[1] if batched is not None else 0.0)
         rows.append({"controller": name, "speed_kmh": float(task["speed_kmh"]), **task["labels"],
-                     "seed": int(seed), "status": status, "message": message, **values,
-                     "wall_s": t2 - t1, "build_s": t1 - t0, **where,
+                     "seed": seed, "status": status, "message": message, **values,
+                     "wall_s": wall, "build_s": build_s if i == 0 else 0.0, **where,
                      "variation": int(task["variation"]), "truth_key": task["truth_key"]})
     return rows
+
+
+def _batched(truth: RailmrParams, chain, seeds: list[int]):
+    """``(results, seconds per seed)`` of the task's seeds run together on the batched kernel
+    (:func:`railmr_loop.kernels.components.run_many`), or ``None``: a chain without it, one seed, or a seed
+    that diverged (then every seed runs alone, so each row gets its own status)."""
+    if len(seeds) < 2 or not chain.semi_active or chain.fused is None:
+        return None
+    t0 = time.perf_counter()
+    try:
+        results = run_many(truth.plant, chain, seeds)
+    except PlantDivergedError:
+        return None
+    return results, (time.perf_counter() - t0) / len(seeds)

@@ -24,6 +24,7 @@ from railmr_damper.bouc_wen import DamperInputError, MRDamperPair
 from railmr_damper.damper_controller import MODEL_VELOCITY_LIMIT_M_S, ExactInverseDamperController
 from railmr_plant.discrete import PlantDivergedError
 from railmr_plant.interfaces import DamperCommand
+from railmr_plant.plant import Plant
 from railmr_plant.speed import SpeedSchedule
 
 from ..engine import Chain, RunResult
@@ -262,9 +263,7 @@ class FusedRun:
         a.reset()
         n, w0 = plant.n_steps, plant.n_warmup
         total = n + w0
-        blocks = [plant.forcing(lo, min(lo + plant.FORCING_BLOCK, total))
-                  for lo in range(0, total, plant.FORCING_BLOCK)]       # the plant's own blocks
-        forcing = np.ascontiguousarray(np.vstack(blocks))
+        forcing = np.ascontiguousarray(_forcing(plant))
         ds = plant.discretisations                                      # one per speed block (1: constant)
         disc = np.ascontiguousarray(plant.block_index[np.arange(total) // plant.block_steps], dtype=np.int64)
         stack = [_c(np.stack([getattr(d, m) for d in ds])) for m in ("Phi", "Gamma_u")]
@@ -292,12 +291,99 @@ class FusedRun:
                 "its critical (hunting) speed, or an input is not finite")
         if status == K.BAD_DAMPER_INPUT:
             raise DamperInputError(f"damper input not finite or absurd at t = {period * plant.dt:.3f} s")
-        return RunResult(controller=chain.name, seed=plant.seed, dt=plant.dt, t=plant.dt * np.arange(n),
-                         accelerations=rec["acc"], accelerometers=rec["sens"], piston_displacement_m=rec["x"],
-                         piston_velocity_m_s=rec["v"], active_force_n=rec["fa"], desired_force_n=rec["fd"],
-                         damper_force_n=rec["f"], current_a=rec["i"], velocity_estimate_m_s=rec["ve"],
-                         alignment_m=plant.track.alignment[w0:w0 + n],
-                         cross_level_rad=plant.track.cross_level[w0:w0 + n])
+        return _result(plant, chain, rec)
+
+
+#: seeds one batched call runs at most (memory: ~0.7 kB per seed and period of inputs and records)
+BATCH_SEEDS = 32
+
+
+def _result(plant, chain, rec, s=None) -> RunResult:
+    n, w0 = plant.n_steps, plant.n_warmup
+    g = (lambda k: rec[k]) if s is None else (lambda k: rec[k][s])
+    return RunResult(controller=chain.name, seed=plant.seed, dt=plant.dt, t=plant.dt * np.arange(n),
+                     accelerations=g("acc"), accelerometers=g("sens"), piston_displacement_m=g("x"),
+                     piston_velocity_m_s=g("v"), active_force_n=g("fa"), desired_force_n=g("fd"),
+                     damper_force_n=g("f"), current_a=g("i"), velocity_estimate_m_s=g("ve"),
+                     alignment_m=plant.track.alignment[w0:w0 + n],
+                     cross_level_rad=plant.track.cross_level[w0:w0 + n])
+
+
+def _forcing(plant) -> np.ndarray:
+    total = plant.n_steps + plant.n_warmup
+    blocks = [plant.forcing(lo, min(lo + plant.FORCING_BLOCK, total))
+              for lo in range(0, total, plant.FORCING_BLOCK)]       # the plant's own blocks
+    return np.vstack(blocks)
+
+
+def _tile(v, n: int) -> np.ndarray:
+    """``n`` copies of the array ``v`` along a new first axis (one per seed), contiguous."""
+    return np.ascontiguousarray(np.broadcast_to(v, (n, *np.shape(v))))
+
+
+def run_many(params, chain: Chain, seeds) -> list[RunResult]:
+    """``[engine.run(params, chain, seed) for seed in seeds]`` of a kernel observer chain, the seeds run
+    together in batches of up to :data:`BATCH_SEEDS` (:mod:`.observer_batch`: one matrix product over the
+    seeds per product of the period loop). Equal to the per-seed runs to rounding (~1e-12 relative; the sums
+    inside the products are in another order). A batch in which a seed diverges or gives the dampers an
+    absurd input is run again seed by seed, so the error raised is the per-seed run's."""
+    from ..engine import limit_blas_once, run
+    from .observer_batch import run as batch_run
+    limit_blas_once()
+    seeds = list(seeds)
+    fused = chain.fused
+    if not isinstance(fused, FusedRun):
+        return [run(params, chain, seed=q) for q in seeds]
+    out: list[RunResult] = []
+    for lo in range(0, len(seeds), BATCH_SEEDS):
+        part = seeds[lo:lo + BATCH_SEEDS]
+        if len(part) == 1:
+            out.append(run(params, chain, seed=part[0]))
+            continue
+        s, r, a = fused.system, fused.system.replica, fused.actuator
+        plants = [Plant(params, semi_active=True, seed=q) for q in part]
+        plant = plants[0]
+        n, w0 = plant.n_steps, plant.n_warmup
+        total = n + w0
+        S = len(part)
+        s.reset()
+        a.reset()
+        XP = np.ascontiguousarray(np.stack([p.state for p in plants]))
+        forcing = np.empty((S, total, XP.shape[1]))
+        W = np.empty((S, *plant.track.w.shape))
+        sens_err = np.empty((S, total, 4))
+        for i, p in enumerate(plants):
+            forcing[i] = _forcing(p)
+            W[i] = p.track.w
+            sens_err[i] = p.sensor_errors(0, total)
+        ds = plant.discretisations
+        n_dof = plant.damper_vectors.shape[1]
+        dv = _c(plant.damper_vectors)
+        Dv = np.zeros((2 * n_dof, 4))
+        Dv[:n_dof, 0:2] = dv.T
+        Dv[n_dof:, 2:4] = dv.T
+        PhiT = _c(np.stack([d.Phi.T for d in ds]))
+        GuT = _c(np.stack([d.Gamma_u.T for d in ds]))
+        Cout = _c(np.stack([np.hstack([d.ss.C_acc.T, Dv]) for d in ds]))
+        Du = _c(np.stack([np.hstack([d.ss.D_acc_u.T, np.zeros((2, 4))]) for d in ds]))
+        Dw = _c(np.stack([np.hstack([d.ss.D_acc_w.T, np.zeros((d.ss.D_acc_w.shape[1], 4))]) for d in ds]))
+        disc = np.ascontiguousarray(plant.block_index[np.arange(total) // plant.block_steps], dtype=np.int64)
+        rec = {key: np.zeros((S, n, width)) for key, width in
+               (("acc", 17), ("sens", 4), ("x", 2), ("v", 2), ("fa", 2), ("fd", 2), ("f", 2), ("i", 2), ("ve", 2))}
+        status, bad_seed, period = batch_run(
+            w0, n, chain.sensing_delay_steps, chain.actuation_delay_steps, plant.divergence_limit,
+            XP, forcing, W, PhiT, GuT, Cout, Du, Dw, disc, _c(plant.sensor_matrix), sens_err,
+            _c(plant.speed_samples[:total]), _c(r.schedule.as_array()), r.ob_grid, s.w_grid, r.rate_grid,
+            _tile(s.sh, S), s.hcfg, *s.tables, _tile(s.hx, S), s.hM, s.hN, r.bw, r.carbody_rows,
+            _tile(r.st, S), _tile(r.x, S), _tile(r.f_hist, S), _tile(r.c_hist, S), r.cfg, r.ob, r.n_delay, r.anfis,
+            _tile(a.sa, S), a.bw, a.i_lo, a.i_hi, a.lag, a.mult,
+            rec["acc"], rec["sens"], rec["x"], rec["v"], rec["fa"], rec["fd"], rec["f"], rec["i"], rec["ve"])
+        s.speed_m_s = r.speed_m_s = float(plant.speed_samples[total - 1])
+        if status != K.OK:                 # the per-seed runs raise the error of the seed concerned
+            out.extend(run(params, chain, seed=q) for q in part)
+            continue
+        out.extend(_result(p, chain, rec, i) for i, p in enumerate(plants))
+    return out
 
 
 def kernelize(chain: Chain) -> Chain:

@@ -147,10 +147,25 @@ def allocate(d0, d1, l1, h1, l2, h2, w):
 # ------------------------------------------------------------------ damper side
 
 @njit(cache=True)
+def observer_damper_model(st, v_m0, v_m1, c_hist, bw, cfg, n_delay):
+    """The observer-timeline damper model of :func:`observe` (its force over the next period, ``FOBS``),
+    driven by the observer's piston velocities ``v_m0``, ``v_m1`` (m/s) and the currents sent."""
+    dt, n_par, vl, lag = cfg[C_DT], cfg[C_NPAR], cfg[C_VLIM], cfg[C_LAG]
+    for j in range(2):
+        i_now = c_hist[0, j] if n_delay > 0 else st[MI + j]
+        v_mm = min(max(v_m0 if j == 0 else v_m1, -vl), vl) * MM
+        if st[OSTART] != 0.0:
+            st[OZ + j], st[OY + j] = advance_mm(bw, st[OZ + j], st[OY + j], st[OV + j], v_mm, st[OI + j], dt)
+        st[OV + j] = v_mm
+        st[OI + j] = lag * st[OI + j] + (1.0 - lag) * i_now if lag != 0.0 else i_now
+        st[FOBS + j] = n_par * force_mm(bw, st[OZ + j], v_mm, st[OI + j])
+    st[OSTART] = 1.0
+
+
+@njit(cache=True)
 def observe(st, x, pred, f_hist, c_hist, bw, cfg, ob, n_delay, acc):
     """Observer update with this period's accelerometers and the 50 ms prediction (``pred``)."""
     Phi, GF, Cy, DF, L, drows, Pk, Gs = ob
-    dt, n_par, vl, lag = cfg[C_DT], cfg[C_NPAR], cfg[C_VLIM], cfg[C_LAG]
     f = st[FOBS:FOBS + 2]
     if _all_finite(acc):
         xp = np.dot(Phi, x) + np.dot(GF, f)
@@ -159,15 +174,7 @@ def observe(st, x, pred, f_hist, c_hist, bw, cfg, ob, n_delay, acc):
     else:                                                  # bad sample: propagate the model only
         x[:] = np.dot(Phi, x) + np.dot(GF, f)
     v_m = np.dot(drows, x)
-    for j in range(2):
-        i_now = c_hist[0, j] if n_delay > 0 else st[MI + j]
-        v_mm = min(max(v_m[j], -vl), vl) * MM
-        if st[OSTART] != 0.0:
-            st[OZ + j], st[OY + j] = advance_mm(bw, st[OZ + j], st[OY + j], st[OV + j], v_mm, st[OI + j], dt)
-        st[OV + j] = v_mm
-        st[OI + j] = lag * st[OI + j] + (1.0 - lag) * i_now if lag != 0.0 else i_now
-        st[FOBS + j] = n_par * force_mm(bw, st[OZ + j], v_mm, st[OI + j])
-    st[OSTART] = 1.0
+    observer_damper_model(st, v_m[0], v_m[1], c_hist, bw, cfg, n_delay)
     if n_delay > 0:
         forces = np.empty(2 * n_delay)
         forces[0], forces[1] = st[FOBS], st[FOBS + 1]
@@ -184,7 +191,6 @@ def damper_step(st, x, pred, f_hist, c_hist, bw, cfg, ob, n_delay, anfis, acc, f
     """One period of the damper controller (limiter eq 38 + inverse + rate limit); fills ``current``,
     ``desired`` and ``v_est``. ``v_given``: the predicted piston velocity from the system controller's
     replica (NaN: run this controller's own observer)."""
-    dt, n_par, i_lo, i_hi, vl = cfg[C_DT], cfg[C_NPAR], cfg[C_ILO], cfg[C_IHI], cfg[C_VLIM]
     bad = not (_all_finite(acc) and _all_finite(fa))
     if math.isnan(v_given[0]):
         if not observed:
@@ -193,10 +199,18 @@ def damper_step(st, x, pred, f_hist, c_hist, bw, cfg, ob, n_delay, anfis, acc, f
         v_est[0], v_est[1] = v[0], v[1]
     else:
         v_est[0], v_est[1] = v_given[0], v_given[1]
+    damper_core(st, f_hist, c_hist, bw, cfg, anfis, bad, fa, v_est, current, desired, np.empty(5))
+
+
+@njit(cache=True)
+def damper_core(st, f_hist, c_hist, bw, cfg, anfis, bad, fa, v_est, current, desired, xin):
+    """The scalar part of :func:`damper_step` once the piston velocity ``v_est`` is known: the damper
+    model, limiter eq 38, inverse (ANFIS or exact), current low-pass and rate limit, the histories.
+    ``bad``: this period's inputs were not finite; ``xin``: scratch of 5."""
+    dt, n_par, i_lo, i_hi, vl = cfg[C_DT], cfg[C_NPAR], cfg[C_ILO], cfg[C_IHI], cfg[C_VLIM]
     if bad:
         st[BAD] += 1.0
     lag = cfg[C_LAG]
-    xin = np.empty(5)
     for j in range(2):
         v = min(max(v_est[j], -vl), vl)
         v_mm = v * MM
@@ -251,14 +265,11 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
     ``v_pred`` and the current / desired force the damper side computes from ``out`` (``r_cur``, ``r_des``)."""
     observe(st, x, pred, f_hist, c_hist, bw, dcfg, ob, n_delay, acc)
     Cy, drows = ob[2], ob[5]
-    tau, n_par, dt = hcfg[H_TAU], hcfg[H_NPAR], hcfg[H_DT]
+    tau = hcfg[H_TAU]
     vr = np.dot(drows, pred)
     vb_hat = np.dot(crows, pred) + tau * np.dot(Cy, pred)[:2]
     cy = np.dot(Cy, pred)
     vr_hat = vr + tau * (cy[:2] - cy[2:4])
-    clp = hcfg[H_CLP]
-    for j in range(2):
-        sh[SVRF + j] = clp * sh[SVRF + j] + (1.0 - clp) * vr_hat[j]
     if hcfg[H_HINF] != 0.0:
         y = np.dot(crows, pred)
         for j in range(2):
@@ -267,15 +278,38 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
         r = np.dot(hM, hx) + np.dot(hN, y)
         ng = int(hcfg[H_NG])
         hx[:] = r[2 * ng:]
-        gi, gj, ga = int(hcfg[H_I]), int(hcfg[H_J]), hcfg[H_A]     # the scheduled designs' blend
-        dem0 = hcfg[H_GAIN] * ((1.0 - ga) * r[2 * gi] + ga * r[2 * gj])
-        dem1 = hcfg[H_GAIN] * ((1.0 - ga) * r[2 * gi + 1] + ga * r[2 * gj + 1])
+        dem0, dem1 = hinf_demand(hcfg, r)
     else:
         dem0, dem1 = hcfg[H_CSKY] * vb_hat[0], hcfg[H_CSKY] * vb_hat[1]
+    shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr[0], vr[1], vr_hat[0], vr_hat[1], dem0, dem1, out,
+                 np.empty(table_fz.size), np.empty(4))
+    nan2 = np.full(2, np.nan)
+    damper_step(st, x, pred, f_hist, c_hist, bw, dcfg, ob, n_delay, anfis, acc, out, nan2, True, r_cur, r_des, v_pred)
+
+
+@njit(cache=True)
+def hinf_demand(hcfg, r):
+    """The H-infinity demand force per bogie from the stacked designs' outputs ``r`` (their blend at the
+    scheduled speed, ``H_I``, ``H_J``, ``H_A``; one design: its output) times the demand gain."""
+    gi, gj, ga = int(hcfg[H_I]), int(hcfg[H_J]), hcfg[H_A]
+    dem0 = hcfg[H_GAIN] * ((1.0 - ga) * r[2 * gi] + ga * r[2 * gj])
+    dem1 = hcfg[H_GAIN] * ((1.0 - ga) * r[2 * gi + 1] + ga * r[2 * gj + 1])
+    return dem0, dem1
+
+
+@njit(cache=True)
+def shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1, dem0, dem1, out, f_tab, box):
+    """The scalar part of :func:`shaping_step` once the predicted relative velocities (``vr``, and
+    ``vr_hat`` a lag ``tau`` ahead) and the demand are known: the low-passed velocity, the joint
+    allocation, the current shaping S1 and the replica's damper force ``out``. ``f_tab``, ``box``:
+    scratch of the table's size and of 4."""
+    n_par, dt = hcfg[H_NPAR], hcfg[H_DT]
+    clp = hcfg[H_CLP]
+    sh[SVRF] = clp * sh[SVRF] + (1.0 - clp) * vrh0
+    sh[SVRF + 1] = clp * sh[SVRF + 1] + (1.0 - clp) * vrh1
     sh[SDEM], sh[SDEM + 1] = dem0, dem1
     if hcfg[H_W] != 1.0:                      # the joint allocation inside both dampers' bounds
         nt = table_fz.size
-        box = np.empty(4)
         for j in range(2):
             vj = sh[SVRF + j]
             flo = n_par * (table_fz[0] + table_cv[0] * abs(vj))
@@ -286,12 +320,11 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
                 box[2 * j], box[2 * j + 1] = -fhi, -flo
         dem0, dem1 = allocate(dem0, dem1, box[0], box[1], box[2], box[3], hcfg[H_W])
     lp, di, i_lo, i_hi = hcfg[H_LP], hcfg[H_DI], hcfg[H_ILO], hcfg[H_IHI]
-    f_tab = np.empty(table_fz.size)
     for j in range(2):
         target = dem0 if j == 0 else dem1
         if hcfg[H_CLIP] != 0.0 and target * sh[SVRF + j] <= 0.0:
             target = 0.0
-        speed = abs(vr_hat[j])
+        speed = abs(vrh0 if j == 0 else vrh1)
         for q in range(table_fz.size):
             f_tab[q] = table_fz[q] + table_cv[q] * speed
         i_star = np.interp(abs(target / n_par), f_tab, table_i)
@@ -300,7 +333,7 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
         i_new = min(max(i_f, cur - di), cur + di)
         i_new = min(max(i_new, i_lo), i_hi)
         sh[SCUR + j] = i_new
-        v = min(max(vr[j], -5.0), 5.0)
+        v = min(max(vr0 if j == 0 else vr1, -5.0), 5.0)
         if sh[SSTART] != 0.0:
             z, yy = advance_mm(bw, sh[SZ + j] * MM, sh[SY + j] * MM, sh[SVPREV + j] * MM, v * MM, sh[SIPREV + j], dt)
             sh[SZ + j], sh[SY + j] = z / MM, yy / MM
@@ -308,8 +341,6 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
         out[j] = n_par * force_mm(bw, sh[SZ + j] * MM, v * MM, i_new)
         sh[SIPREV + j] = i_new
     sh[SSTART] = 1.0
-    nan2 = np.full(2, np.nan)
-    damper_step(st, x, pred, f_hist, c_hist, bw, dcfg, ob, n_delay, anfis, acc, out, nan2, True, r_cur, r_des, v_pred)
 
 
 # ------------------------------------------------------------------ actuator and plant
