@@ -49,6 +49,32 @@ def test_collector_completes_and_drops_stale():
     assert c.dropped == 1 and not c.pending
 
 
+def test_collector_gives_up_an_overdue_or_skipped_optional_input():
+    """Real time (issue 16): the speed slot of a sample is given up when its stream skipped it or is more
+    than release_ns behind; lock-step (no release_ns) waits."""
+    c = StampCollector(3, optional_slot=2, release_ns=5)
+    assert c.put(10, 2, 83.0) is None and c.put(10, 0, "a") is None
+    assert c.put(10, 1, "b") == ["a", "b", 83.0]                   # all there
+    assert c.put(12, 2, 83.0) is None
+    assert c.put(11, 0, "a") is None and c.put(11, 1, "b") == ["a", "b", None]    # skipped (12 came)
+    for k in (13, 17):                                             # within 5 of the newest speed (12): wait
+        assert c.put(k, 0, "a") is None and c.put(k, 1, "b") is None
+    assert c.put(18, 0, "a") is None and c.put(18, 1, "b") == ["a", "b", None]    # 6 behind: overdue
+    assert c.released == 2 and c.dropped == 3                      # 12 (speed only), 13, 17 abandoned by 18
+    assert c.put(18 + 1, 2, 84.0) is None and c.put(19, 0, "a") is None and c.put(19, 1, "b") == ["a", "b", 84.0]
+    never = StampCollector(2, optional_slot=1, release_ns=5)        # a speed stream that never started
+    assert never.put(1, 0, "a") == ["a", None]
+    lockstep = StampCollector(2, optional_slot=1)
+    assert lockstep.put(100, 0, "a") is None and lockstep.released == 0
+
+
+def test_collector_bounds_its_pending_sets():
+    c = StampCollector(2)
+    for k in range(StampCollector.MAX_PENDING + 10):
+        c.put(k, 1, "speed only")                                  # an input that never completes a set
+    assert len(c.pending) == StampCollector.MAX_PENDING and c.dropped == 10 and min(c.pending) == 10
+
+
 def test_stamps_are_exact_integer_nanoseconds():
     dt_ns = period_ns(0.001)
     assert dt_ns == 1_000_000

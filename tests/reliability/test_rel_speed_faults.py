@@ -96,3 +96,54 @@ def test_a_profile_steeper_than_the_plausible_rate_is_one_error(ros_env, tmp_pat
     assert p.returncode == 2, p.stderr[-2000:]
     assert "reliability.max_speed_rate_m_s2" in p.stderr and "27.8 m/s^2" in p.stderr
     assert "started" not in p.stderr                                 # before any node
+
+
+@pytest.mark.ros
+def test_realtime_speed_messages_that_stop_are_held_then_fail_safe(ros_env, tmp_path):
+    """Real time: the speed topic falls silent (``speed_silent``). Both speed-scheduled nodes give a sample's
+    speed up once it is ``speed_gap_samples`` overdue and judge it missing: the last plausible speed for
+    ``speed_hold_s`` (control goes on, WARN), then the fail-safe current (ERROR), control again when
+    messages are back; the input watchdog does not trip on the silent topic."""
+    from railmr_msgs_py.cdr import decode_current
+    params = write_params(tmp_path / "p.yaml")
+    script = tmp_path / "faults.yaml"
+    script.write_text("faults:\n"
+                      "  - {t_s: 1.0, duration_s: 0.8, target: speed, kind: speed_silent}\n"
+                      "  - {t_s: 2.5, duration_s: 3.0, target: speed, kind: speed_silent}\n")
+    bag = tmp_path / "bag"
+    p = subprocess.run(ns([RAILMR, "launch", "--params", params, "--controller", "hinf", "--mode", "realtime",
+                           "--compose", "--duration", 6.5, "--faults", script, "--record", bag, "--quiet-nodes",
+                           "--ready-timeout", 120]), env=ros_env, capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stderr[-3000:]
+    from railmr_bringup import bag as B
+    cmds = [decode_current(data) for _top, _typ, _t, data in B.iter_messages(bag, [COMMANDS])]
+    stamps = np.array([c[0] for c in cmds])
+    cur = np.array([c[1] for c in cmds])
+    assert np.all(np.isfinite(cur)) and cur.min() >= 0.0 and cur.max() <= I_MAX
+    t = (stamps - stamps.min()) * 1e-9
+    held = (t > 1.2) & (t < 1.7)
+    assert held.sum() > 300 and np.mean(np.all(cur[held] == I_FS, axis=1)) < 0.2     # held: control went on
+    lost = (t > 4.7) & (t < 5.3)                     # 2 s after the last speed at 2.5 s, before it is back
+    assert lost.sum() > 300 and np.all(cur[lost] == I_FS)
+    assert np.mean(np.all(cur[t > 5.8] == I_FS, axis=1)) < 0.2                       # back: control
+    seen, last = bag_diagnostics(bag)
+    for role in ("system_controller", "damper_controller"):
+        msgs, vals = seen[f"railmr/{role}"], last[f"railmr/{role}"]
+        assert any(lv == 1 and "vehicle speed missing" in m and "holding the last plausible speed" in m
+                   for lv, m in msgs), msgs
+        assert any(lv == 2 and "no plausible speed for more than 2 s" in m for lv, m in msgs), msgs
+        assert int(vals["speed_messages_missing"]) in range(3000, 3801), vals      # 3.8 s silent, 5 each given up
+        assert int(vals["speed_lost"]) in range(600, 1100), vals
+    dc = last["railmr/damper_controller"]
+    assert int(dc["speed_failsafe_commands"]) in range(600, 1100), dc
+    assert int(dc.get("watchdog_trips", 0)) == 0, dc
+
+
+@pytest.mark.ros
+def test_a_silent_speed_in_lockstep_is_one_error(ros_env, tmp_path):
+    script = tmp_path / "faults.yaml"
+    script.write_text("faults:\n  - {t_s: 1.0, duration_s: 0.5, target: speed, kind: speed_silent}\n")
+    p = subprocess.run(ns([RAILMR, "launch", "--controller", "hinf", "--duration", 2.0, "--faults", script]),
+                       env=ros_env, capture_output=True, text=True, timeout=200)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert "speed_silent needs --mode realtime" in p.stderr and "started" not in p.stderr

@@ -150,20 +150,26 @@ def cmd_sim(args) -> int:
     else:
         seeds = list(range(seed0, seed0 + args.seeds))
         runs, base_runs, per_seed = [], [], []
+        # one chain for every seed (the engine resets it per run); a kernel chain runs the seeds batched
+        # (railmr_loop.kernels.components.run_many: equal to seed by seed to ~1e-11 relative)
+        from railmr_loop.kernels.components import BATCH_SEEDS, run_many
+        chain = build_chain(args.controller, params)
+        base = build_chain("passive", params) if args.controller != "passive" else None
         with _progress(len(seeds), f"sim {args.controller}") as bar:
-            for s in seeds:
-                r = run(pp, build_chain(args.controller, params), seed=s)
-                m = metrics(r.accelerations)
-                if args.controller != "passive":
-                    b = run(pp, build_chain("passive", params), seed=s)
-                    base_runs.append(b)
-                    bm = metrics(b.accelerations)
-                    m["reduction_pct"] = {"rms": reduction_pct(m["rms"], bm["rms"]),
-                                          "p2p": reduction_pct(m["p2p"], bm["p2p"])}
-                    m["passive"] = bm
-                runs.append(r)
-                per_seed.append(m)
-                bar.update()
+            for lo in range(0, len(seeds), BATCH_SEEDS):
+                part = seeds[lo:lo + BATCH_SEEDS]
+                for s, r in zip(part, run_many(pp, chain, part)):
+                    m = metrics(r.accelerations)
+                    if base is not None:
+                        b = run(pp, base, seed=s)
+                        base_runs.append(b)
+                        bm = metrics(b.accelerations)
+                        m["reduction_pct"] = {"rms": reduction_pct(m["rms"], bm["rms"]),
+                                              "p2p": reduction_pct(m["p2p"], bm["p2p"])}
+                        m["passive"] = bm
+                    runs.append(r)
+                    per_seed.append(m)
+                    bar.update()
         if len(seeds) == 1:
             doc.update(per_seed[0])
             if args.controller != "passive":

@@ -50,7 +50,7 @@ from std_msgs.msg import String
 
 from railmr_msgs_py import topics as T
 from railmr_msgs_py.errors import RailmrUserError
-from railmr_msgs_py.faults import load_fault_script
+from railmr_msgs_py.faults import REALTIME_ONLY_KINDS, load_fault_script
 from railmr_msgs_py.node_runtime import ACTIVATE_LINE, STANDBY_ENV, set_ros_defaults
 from railmr_msgs_py.reliability import EXIT_DIVERGED
 
@@ -196,6 +196,10 @@ class Launcher:
         cmds = self.commands(roles)      # resolves executables before anything starts
         script = load_fault_script(cfg.fault_script)      # a bad script: one error before anything starts
         stalls = sorted(script.stalls, key=lambda f: f.t_s)
+        rt_only = sorted({f.kind for f in script.faults if f.kind in REALTIME_ONLY_KINDS})
+        if rt_only and cfg.mode != "realtime":
+            raise RailmrUserError(f"fault script: {', '.join(rt_only)} needs --mode realtime (in lock-step every "
+                                  "sample waits for its speed message: the graph would stop)")
         if stalls and cfg.compose:
             raise RailmrUserError("fault script: node stalls need every node in its own process (not --compose)")
         bad = [f.target for f in stalls if f.target not in roles]

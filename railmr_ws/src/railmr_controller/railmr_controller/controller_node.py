@@ -78,15 +78,16 @@ class SystemControllerNode(GraphNode):
             gap = (rel.monitor_gap_samples if self.lockstep else rel.monitor_realtime_gap_samples) * dt_ns
             # (a speed-scheduled chain: the speed is the fifth slot of a sample, as in the plain collector)
             self.collector = GapCollector(5 if self.speed_grid else 4, gap)
-            self._last_speed: float | None = None
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)
             self.last_ns: int | None = None
             self.dt_ns = dt_ns
             self._diag_key, self._diag_n = None, 0
+        elif self.speed_grid:
+            self.collector = self.speed_collector(5, 4, period_ns(self.setup.control_period_s))
         else:
-            self.collector = StampCollector(5 if self.speed_grid else 4)
+            self.collector = StampCollector(4)
         self._stamp_guards = [self.stamp_guard() for _ in range(5)]
         self.accel_limit = self.reliability.max_abs_accel_m_s2
         for i, t in enumerate(T.ACCEL_DELAYED_TOPICS):
@@ -95,7 +96,7 @@ class SystemControllerNode(GraphNode):
         if self.speed_grid:
             self.require_input(self.create_subscription(T.VEHICLE_SPEED.msg, T.VEHICLE_SPEED.name,
                                                         self.guarded(self._on_speed), qos, raw=True))
-            self.counters.update(speed_outside_schedule=0)
+            self.counters.update(speed_outside_schedule=0, speed_messages_missing=0)
 
     def _make_cb(self, i: int):
         guard = self._stamp_guards[i]
@@ -111,18 +112,23 @@ class SystemControllerNode(GraphNode):
                 return
             vals = self.collector.put(ns, i, y)
             if vals is not None:
-                self._step(ns, np.array(vals[:4]), vals[4] if self.speed_grid else None)
+                self._step(ns, np.array(vals[:4]), self._speed_of(ns, vals[4]) if self.speed_grid else None)
         return cb
+
+    def _speed_of(self, ns: int, v: float | None) -> float:
+        """The speed a sample steps with: as judged on arrival, or (``None``: its message did not come in
+        time, real time) judged now as missing; NaN: no plausible speed (the schedule stays)."""
+        if v is None:
+            self.count("speed_messages_missing")
+            v = self.judge_speed(ns, math.nan)
+        return math.nan if v is None else v
 
     def _put_monitored(self, ns: int, slot: int, value: float) -> None:
         for k, vals in self.collector.put(ns, slot, value):
             acc = np.array([np.nan if v is None else v for v in vals[:4]])
             if self.speed_grid:
-                speed = vals[4]
-                if speed is None or not math.isfinite(speed):   # lost in transport, or no plausible speed:
-                    speed = self._last_speed                    # the last one
-                if speed is not None:
-                    self._last_speed = speed
+                speed = self._speed_of(k, vals[4])              # (not come: the gap collector gave it up)
+                if math.isfinite(speed):                        # (NaN: no plausible speed, the schedule stays)
                     if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)

@@ -120,7 +120,8 @@ class DamperControllerNode(GraphNode):
         self.uses_accelerometers = bool(setup.accelerometers) or not self.takes_velocity
         self.speed_grid = setup.speed_grid_m_s
         self.n_slots = 5 if self.uses_accelerometers else 1
-        self.collector = StampCollector(self.n_slots + (1 if self.speed_grid else 0))
+        self.collector = (self.speed_collector(self.n_slots + 1, self.n_slots, self.dt_ns) if self.speed_grid
+                          else StampCollector(self.n_slots))
         self._no_acc = np.zeros(4)
         # the actuation delay, if this node applies it (in the stamps, like the sensing relay)
         self.output_delay = StampDelay(setup.output_delay_steps * self.dt_ns, self.dt_ns // 2) \
@@ -144,7 +145,7 @@ class DamperControllerNode(GraphNode):
         self.counters.update(steps=0, inputs_rejected=0, watchdog_trips=0, failsafe_commands=0,
                              commands_superseded=0, outputs_clamped=0)
         if self.speed_grid:
-            self.counters.update(speed_outside_schedule=0, speed_failsafe_commands=0)
+            self.counters.update(speed_outside_schedule=0, speed_failsafe_commands=0, speed_messages_missing=0)
         self.get_logger().info(f"watchdog: sensor timeout {self.timeout_ns * 1e-9:g} s, "
                                f"fail-safe current {rel.failsafe_current_a:g} A")
 
@@ -194,6 +195,10 @@ class DamperControllerNode(GraphNode):
         no_speed = False                                 # no plausible speed: the schedule stays, fail-safe below
         if self.speed_grid:
             speed = vals[self.n_slots]
+            if speed is None:                    # its message did not come in time (real time): missing
+                self.count("speed_messages_missing")
+                speed = self.judge_speed(ns, math.nan)
+                speed = math.nan if speed is None else speed
             no_speed = not math.isfinite(speed)
             if not no_speed:
                 if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:

@@ -28,6 +28,8 @@ kind              target                effect (``value``)
 ``stall``         a node role           the launcher stops the node's process (SIGSTOP) for ``duration_s``
 ``speed_lost``    ``speed``             the vehicle speed signal carries no value (NaN: a dead speed sensor)
 ``speed_offset``  ``speed``             + ``value`` m/s on the vehicle speed (a wrong wheel diameter, a spike)
+``speed_silent``  ``speed``             no speed message at all (a dead bus, an unplugged sensor); real time
+                                        only: in lock-step every sample waits for its speed
 ================  ====================  =====================================================================
 
 Accelerometer faults act on the accelerometers as the controllers receive them (the sensing-delay
@@ -56,7 +58,9 @@ from .topics import ACCELEROMETERS, DAMPERS
 SENSOR_KINDS = ("stuck", "saturate", "noise", "bias", "drop", "duplicate", "reorder", "stamp_back")
 ACTUATOR_KINDS = ("coil_open", "driver_lag")
 NODE_KINDS = ("stall",)
-SPEED_KINDS = ("speed_lost", "speed_offset")
+SPEED_KINDS = ("speed_lost", "speed_offset", "speed_silent")
+#: kinds a lock-step graph cannot run (it would wait for the withheld messages forever)
+REALTIME_ONLY_KINDS = ("speed_silent",)
 KINDS = SENSOR_KINDS + ACTUATOR_KINDS + NODE_KINDS + SPEED_KINDS
 #: the target of a speed fault
 SPEED_TARGET = "speed"
@@ -65,7 +69,7 @@ STALLABLE = ("sensor_delay", "system_controller", "damper_controller", "mr_dampe
 #: default ``value`` per kind (None: required)
 DEFAULT_VALUE = {"stuck": 0.0, "saturate": None, "noise": None, "bias": None, "drop": 1.0, "duplicate": 0.0,
                  "reorder": 0.0, "stamp_back": 1.0, "coil_open": 0.0, "driver_lag": None, "stall": 0.0,
-                 "speed_lost": 0.0, "speed_offset": None}
+                 "speed_lost": 0.0, "speed_offset": None, "speed_silent": 0.0}
 
 
 @dataclass(frozen=True)
@@ -80,7 +84,7 @@ class Fault:
         return self.t_s <= t < self.t_s + self.duration_s
 
     def describe(self) -> str:
-        v = "" if self.kind in ("stuck", "duplicate", "reorder", "coil_open", "stall", "speed_lost") \
+        v = "" if self.kind in ("stuck", "duplicate", "reorder", "coil_open", "stall", "speed_lost", "speed_silent") \
             else f" {self.value:g}"
         return f"{self.kind}{v} on {self.target} at {self.t_s:g} s for {self.duration_s * 1e3:g} ms"
 
@@ -310,7 +314,8 @@ class ActuatorFaultInjector:
 
 
 class SpeedFaultInjector:
-    """The speed faults of a script: :meth:`apply` ``(row, speed)`` -> the speed the plant publishes."""
+    """The speed faults of a script: :meth:`apply` ``(row, speed)`` -> the speed the plant publishes (None:
+    it publishes none)."""
 
     def __init__(self, script: FaultScript, dt: float):
         self.dt = float(dt)
@@ -319,12 +324,15 @@ class SpeedFaultInjector:
     def __bool__(self) -> bool:
         return bool(self.faults)
 
-    def apply(self, row: int, speed_m_s: float) -> float:
+    def apply(self, row: int, speed_m_s: float) -> float | None:
+        """The speed published at sample ``row``; None: no message (``speed_silent``)."""
         v = float(speed_m_s)
         t = row * self.dt
         for f in self.faults:
             if not f.active(t):
                 continue
+            if f.kind == "speed_silent":
+                return None
             if f.kind == "speed_lost":
                 v = math.nan
             elif f.kind == "speed_offset":

@@ -422,6 +422,12 @@ class GraphNode(Node):
         ns, v = decode_speed(data)
         if not self.admit(guard, ns):            # its stamp; the value is the speed signal's to judge
             return None
+        return ns, self.judge_speed(ns, v)
+
+    def judge_speed(self, ns: int, v: float) -> float | None:
+        """The speed to use for the sample stamped ``ns`` whose speed reads ``v`` (NaN: none came, e.g. a
+        message that did not arrive in real time): :class:`railmr_msgs_py.reliability.SpeedSignal`, its state
+        changes on /diagnostics (see :meth:`admit_speed`)."""
         sig = self._speed_signal
         if sig is None:
             rel = self.reliability
@@ -443,7 +449,17 @@ class GraphNode(Node):
                 if self._speed_fault and self.fault == self._speed_fault:
                     self.set_fault("")
                 self._speed_fault = ""
-        return ns, use
+        return use
+
+    def speed_collector(self, n: int, slot: int, dt_ns: int):
+        """The stamp collector of a speed-scheduled node: ``n`` inputs per sample, the speed in ``slot``, a
+        control period of ``dt_ns``; in
+        real time a speed message ``reliability.speed_gap_samples`` periods overdue is given up (the sample is
+        handed out with ``None`` there: :meth:`judge_speed` of NaN), in lock-step every sample waits for it."""
+        from .streams import StampCollector
+        if self.lockstep:
+            return StampCollector(n)
+        return StampCollector(n, optional_slot=slot, release_ns=self.reliability.speed_gap_samples * dt_ns)
 
     def set_fault(self, text: str) -> None:
         """Enter (text) or leave ('') the fault state; the change goes to /diagnostics at once."""

@@ -16,6 +16,8 @@ The ``reliability`` section of the params file (all optional; defaults below):
   (150 m/s = 540 km/h) and reachable from the last plausible one at ``max_speed_rate_m_s2`` (5 m/s^2);
   else (:class:`SpeedSignal`) the nodes hold the last plausible speed for up to ``speed_hold_s`` (2 s,
   WARN), then the damper controller commands the fail-safe current (ERROR) until a plausible speed is back;
+  ``speed_gap_samples``: in real time a speed *message* that does not come counts as missing once the speed
+  stream is that many periods behind the sample (the sample is computed without waiting longer);
 * ``max_stamp_lead_s``: a stamp further ahead of the node's clock than this is rejected
   (a forged far-future stamp would otherwise make every later sample "out of order");
 * ``restart_nodes``: roles the launcher restarts when they die (comma-separated string or
@@ -60,6 +62,11 @@ class ReliabilityParams:
     max_speed_rate_m_s2: float = bounded(gt=0.0, max=1e6, unit="m/s^2", default=5.0)
     #: how long the speed-scheduled nodes hold the last plausible speed before the fail-safe current
     speed_hold_s: float = bounded(min=0.0, max=60.0, unit="s", default=2.0)
+    #: real time: a sample whose speed message has not come while the speed stream is this many periods
+    #: behind it is computed with its speed missing (judged as a NaN speed: held, then fail-safe); in
+    #: lock-step every sample waits for its speed. The speed is undelayed, its sample's accelerometers come
+    #: through the sensing delay (25 periods later), so 5 means 30 periods overdue
+    speed_gap_samples: int = bounded(min=0, max=100000, default=5)
     restart_nodes: str = ""
     max_restarts: int = bounded(min=0, max=1000, default=3)
     restart_delay_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.2)

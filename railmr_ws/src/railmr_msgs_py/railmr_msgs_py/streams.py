@@ -44,20 +44,44 @@ class StampCollector:
 
     A newer stamp completing before an older one means the older one will not complete in
     time (real-time mode): it is dropped and counted in :attr:`dropped`.
+
+    ``optional_slot`` with ``release_ns`` (real time, issue 16: the vehicle speed): a set complete but for
+    that slot is handed out with ``None`` there when that slot's stream has skipped it (delivered a newer
+    stamp: the stream is in stamp order) or is more than ``release_ns`` behind it (the newest stamp it
+    delivered is older than ``ns - release_ns``, or it never delivered), counted in :attr:`released`;
+    without ``release_ns`` every set waits for all its inputs (lock-step).
+    At most :attr:`MAX_PENDING` incomplete sets are kept (the oldest go first, counted as dropped).
     """
 
-    def __init__(self, n: int):
+    MAX_PENDING = 4096
+
+    def __init__(self, n: int, optional_slot: int | None = None, release_ns: int | None = None):
         self.n = n
         self.pending: dict[int, list] = {}
         self.dropped = 0
+        self.optional_slot = optional_slot
+        self.release_ns = None if release_ns is None or optional_slot is None else int(release_ns)
+        self.optional_newest: int | None = None
+        self.released = 0
 
     def put(self, ns: int, slot: int, value) -> list | None:
         vals = self.pending.get(ns)
         if vals is None:
+            if len(self.pending) >= self.MAX_PENDING:
+                del self.pending[min(self.pending)]
+                self.dropped += 1
             vals = self.pending[ns] = [None] * self.n
         vals[slot] = value
+        opt = self.optional_slot
+        if slot == opt and (self.optional_newest is None or ns > self.optional_newest):
+            self.optional_newest = ns
         if any(v is None for v in vals):
-            return None
+            newest = self.optional_newest
+            if (self.release_ns is None or vals[opt] is not None
+                    or any(v is None for i, v in enumerate(vals) if i != opt)
+                    or (newest is not None and ns - self.release_ns <= newest <= ns)):
+                return None
+            self.released += 1          # never came, skipped (its stream is newer: in order), or overdue
         del self.pending[ns]
         stale = [s for s in self.pending if s < ns]
         for s in stale:

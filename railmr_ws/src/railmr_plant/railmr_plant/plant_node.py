@@ -204,7 +204,8 @@ class PlantNode(GraphNode):
         speed = p.speed_m_s
         if self.speed_faults:
             speed = self.speed_faults.apply(p.k + p.n_warmup, speed)
-        self.speed_pub.publish(self.speed_w.encode(ns, speed))
+        if speed is not None:                    # (None: a speed_silent fault, no message)
+            self.speed_pub.publish(self.speed_w.encode(ns, speed))
         if self.publish_state and self.state_readers.any():     # the ground truth only if someone reads it
             nd = N_DOF
             self.state_pub.publish(self.state_w.fill(ns, p.state[:nd], p.state[nd:], out.accelerations))

@@ -230,6 +230,7 @@
       max_speed_m_s: 150.0         # /railmr/vehicle/speed outside [0, this] (or non-finite) is implausible (issue 14)
       max_speed_rate_m_s2: 5.0     # a speed farther than this x dt (+0.5 m/s) from the last plausible one: implausible
       speed_hold_s: 2.0            # implausible speed: the last plausible one this long, then fail-safe (issue 16)
+      speed_gap_samples: 5         # real time: a sample's speed message this many periods behind it is missing (as NaN)
       restart_nodes: ""            # roles `railmr launch` restarts when they die, e.g. "system_controller,damper_controller"
       max_restarts: 3              # per role
       restart_delay_s: 0.2
