@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from railmr_loop.chains import build_chain
 from railmr_loop.engine import run
+from railmr_loop.kernels.components import BATCH_SEEDS, run_many
 from railmr_loop.params import RailmrParams, load_params
 from railmr_loop.results import PAPER_RMS, UNITS, aggregate, metrics, reduction_pct, write_json
 from railmr_msgs_py.errors import RailmrUserError
@@ -152,7 +153,6 @@ def cmd_sim(args) -> int:
         runs, base_runs, per_seed = [], [], []
         # one chain for every seed (the engine resets it per run); a kernel chain runs the seeds batched
         # (railmr_loop.kernels.components.run_many: equal to seed by seed to ~1e-11 relative)
-        from railmr_loop.kernels.components import BATCH_SEEDS, run_many
         chain = build_chain(args.controller, params)
         base = build_chain("passive", params) if args.controller != "passive" else None
         with _progress(len(seeds), f"sim {args.controller}") as bar:

@@ -24,6 +24,7 @@ from railmr_msgs_py.process import limit_blas_threads
 
 from .chains import build_chain
 from .engine import Chain, RunResult, run
+from .kernels.components import run_many
 from .params import RailmrParams
 from .results import metrics
 
@@ -83,7 +84,6 @@ def _run_jobs(jobs: Sequence[Job], reduce: Callable[[Job, RunResult], object], k
         first = jobs[idx[0]]
         chain = chain_for(first, kernels)
         if kernels and len(idx) > 1 and chain.semi_active and chain.fused is not None:
-            from .kernels.components import run_many
             for i, res in zip(idx, run_many(first.params.plant, chain, [jobs[i].seed for i in idx])):
                 out[i] = reduce(jobs[i], res)
         else:

@@ -61,7 +61,7 @@ from .cdr import decode_speed
 from .errors import is_user_error
 from .params import bounded, dataclass_from_section, nest
 from .process import fix_malloc_mmap_threshold, limit_blas_threads, set_ros_defaults
-from .streams import Stats
+from .streams import StampCollector, Stats
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 EXIT_DIVERGED = R.EXIT_DIVERGED
@@ -456,7 +456,6 @@ class GraphNode(Node):
         control period of ``dt_ns``; in
         real time a speed message ``reliability.speed_gap_samples`` periods overdue is given up (the sample is
         handed out with ``None`` there: :meth:`judge_speed` of NaN), in lock-step every sample waits for it."""
-        from .streams import StampCollector
         if self.lockstep:
             return StampCollector(n)
         return StampCollector(n, optional_slot=slot, release_ns=self.reliability.speed_gap_samples * dt_ns)

@@ -30,6 +30,9 @@ class PlantDivergedError(RuntimeError):
     """The plant's state left its plausible range (above the critical speed, or a bad input)."""
 
 
+#: rows of one track-forcing product (:meth:`DiscretePlant.track_forcing`)
+FORCING_CHUNK = 256
+
 @dataclass(frozen=True)
 class DiscretePlant:
     """The discretised plant; ``step`` is pure (explicit state in, state out)."""
@@ -66,9 +69,19 @@ class DiscretePlant:
         """Per-period track contribution ``Gamma_w0 w[k] + Gamma_w1 (w[k+1] - w[k])`` for a whole run.
 
         ``w`` is ``(n + 1, 16)``; returns ``(n, 34)``. Precomputing it keeps the
-        closed-loop step to one 34x34 product.
+        closed-loop step to one 34x34 product. The products run on :data:`FORCING_CHUNK` rows at a time
+        from ``w``'s first row: a BLAS may round a row differently with the number of rows of the
+        product (seen on an AMD EPYC: OpenBLAS, last bit), so a caller that starts at a multiple of the
+        chunk and ends at one (or at the track's end) gets exactly the rows of the whole-run call
+        (:meth:`railmr_plant.plant.Plant.forcing` does).
         """
-        return w[:-1] @ self.Gamma_w0.T + (w[1:] - w[:-1]) @ self.Gamma_w1.T
+        n = w.shape[0] - 1
+        out = np.empty((n, self.Gamma_w0.shape[0]))
+        g0, g1 = self.Gamma_w0.T, self.Gamma_w1.T
+        for a in range(0, n, FORCING_CHUNK):
+            b = min(a + FORCING_CHUNK, n)
+            out[a:b] = w[a:b] @ g0 + (w[a + 1:b + 1] - w[a:b]) @ g1
+        return out
 
     def free_response(self, state0: np.ndarray, w: np.ndarray) -> np.ndarray:
         """States ``x[0..n-1]`` under track input alone (``u = 0``), for ``w`` of shape (n, 16).

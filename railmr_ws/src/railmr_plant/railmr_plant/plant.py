@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .discrete import DiscretePlant, PlantDivergedError, discretise
+from .discrete import FORCING_CHUNK, DiscretePlant, PlantDivergedError, discretise
 from .measured_track import load_measured_track, measured_track_inputs, measured_track_inputs_profile
 from .parameters import PlantParams
 from .track import TrackInputs, generate_track, generate_track_profile
@@ -124,9 +124,15 @@ class Plant:
         """Track forcing of periods ``lo .. hi - 1`` (``Gamma_w0 w_k + Gamma_w1 (w_{k+1} - w_k)``), each
         with its period's discretisation."""
         out, row = [], lo
+        n_all, c = self.track.w.shape[0] - 1, FORCING_CHUNK
         while row < hi:
-            end = min(hi, (row // self.block_steps + 1) * self.block_steps)
-            out.append(self.discrete_at(row).track_forcing(self.track.w[row:end + 1]))
+            seg = (row // self.block_steps) * self.block_steps            # this discretisation's first row
+            seg_end = min(seg + self.block_steps, n_all)
+            end = min(hi, seg_end)
+            # whole chunks from the segment's start (the rows of any block equal the whole run's, bit for bit)
+            a = seg + ((row - seg) // c) * c
+            b = min(seg + -(-(end - seg) // c) * c, seg_end)
+            out.append(self.discrete_at(row).track_forcing(self.track.w[a:b + 1])[row - a:end - a])
             row = end
         return out[0] if len(out) == 1 else np.vstack(out)
 

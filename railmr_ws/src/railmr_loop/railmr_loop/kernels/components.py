@@ -27,10 +27,11 @@ from railmr_plant.interfaces import DamperCommand
 from railmr_plant.plant import Plant
 from railmr_plant.speed import SpeedSchedule
 
-from ..engine import Chain, RunResult
+from ..engine import Chain, RunResult, limit_blas_once, run
 from . import observer_chain as K
 from .anfis import model_arrays
 from .bouc_wen import coefs
+from .observer_batch import run as batch_run
 
 
 def _c(a) -> np.ndarray:
@@ -327,8 +328,6 @@ def run_many(params, chain: Chain, seeds) -> list[RunResult]:
     seeds per product of the period loop). Equal to the per-seed runs to rounding (~1e-12 relative; the sums
     inside the products are in another order). A batch in which a seed diverges or gives the dampers an
     absurd input is run again seed by seed, so the error raised is the per-seed run's."""
-    from ..engine import limit_blas_once, run
-    from .observer_batch import run as batch_run
     limit_blas_once()
     seeds = list(seeds)
     fused = chain.fused
