@@ -139,7 +139,7 @@ def lockstep(names, ref) -> list[dict]:
             rows.append({"fault": name, "lockstep": "n/a: sim time waits for the stopped node (same numbers)"})
             continue
         res, log = run_with_faults(p, chain, F.fault_script_from(script_doc(name)), seed=1)
-        row = summarize(name, log["events"], res.t, res.accelerations, res.accelerometers, ref,
+        row = summarize(name, log["events"] + log.get("coil_events", []), res.t, res.accelerations, res.accelerometers, ref,
                         chain.sensing_delay_steps, failsafe_s=float(log["failsafe"].sum() * 1e-3))
         row["current_finite_in_range"] = bool(np.all(np.isfinite(res.current_a)) and res.current_a.min() >= 0
                                               and res.current_a.max() <= 1.2)
@@ -209,12 +209,13 @@ def realtime(names, ref, railmr: str, compose: bool = False) -> list[dict]:
         t = 1e-3 * np.arange(len(acc))
         cur = bag_info["currents"]
         ds = 25
-        row.update(summarize(name, _events(sc.get("monitor_events", "")), t, acc, sens, ref, ds))
+        dc = diag.get("railmr/damper_controller", {})
+        row.update(summarize(name, _events(sc.get("monitor_events", "")) + _events(dc.get("coil_events", "")),
+                             t, acc, sens, ref, ds))
         n = len(t)
         row["recorder"] = {k: v for k, v in bag_info["counts"].items()}
         row["recorder_complete_min_pct"] = round(100 * min(bag_info["counts"].values()) / n, 2) if n else None
         row["diag_levels_system_controller"] = bag_info["levels"].get("railmr/system_controller")
-        dc = diag.get("railmr/damper_controller", {})
         md = diag.get("railmr/mr_damper", {})
         row["damper_controller"] = {k: dc.get(k) for k in ("watchdog_trips", "failsafe_commands",
                                                            "failsafe_requested_commands", "commands_superseded")}

@@ -18,7 +18,8 @@ from railmr_msgs_py import topics as T
 pytestmark = pytest.mark.ros
 
 #: the per-sample topics of the closed loop (one message per period each)
-LOOP = [t.name for t in T.ALL_TOPICS if t.qos in (T.DATA, T.CLOCK)]
+#: the loop topics the test-linear chain publishes (its ideal actuator has no coil: no coil-current feedback)
+LOOP = [t.name for t in T.ALL_TOPICS if t.qos in (T.DATA, T.CLOCK) and t is not T.COIL_CURRENT]
 
 
 @pytest.fixture(scope="module")

@@ -47,7 +47,7 @@ def test_list_shows_who_publishes(topic_run):
     assert r["rc"] == 0, r["stderr"]
     published = r["stdout"].split("Subscribed topics:")[0]
     for t in T.ALL_TOPICS:
-        if t.qos in (T.DATA, T.CLOCK):
+        if t.qos in (T.DATA, T.CLOCK) and t is not T.COIL_CURRENT:     # (test-linear: an ideal actuator, no coil)
             assert f" * {t.name} [{t.type}] 1 publisher\n" in published, (t.name, r["stdout"])
 
 

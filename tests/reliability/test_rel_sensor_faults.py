@@ -272,6 +272,16 @@ def test_lockstep_graph_faults_equal_the_engine_and_are_reported(ros_env, tmp_pa
     assert any("fail-safe current" in t for t in texts)
     assert "bogie_rear: no samples for 10 ms" in last["monitor_events"]
     assert int(last["samples_missing.carbody_rear"]) > 0
+    # the open coil (0.6-0.8 s): the damper controller sees it in the coil-current feedback (WARN, the damper
+    # named), at the stamp the engine's monitor finds it; the commands are unchanged by it (equal above)
+    dc = last_of["railmr/damper_controller"]
+    assert (int(dc["coil_detections.damper_front"]), int(dc["coil_detections.damper_rear"])) == (1, 0), dc
+    assert any(lv == 1 and "damper fault: damper_front: no coil current (open coil?)" in m
+               for lv, m in seen["railmr/damper_controller"]), seen["railmr/damper_controller"]
+    t_graph = float(dc["coil_events"].split(" ", 1)[0])
+    eng = [e for e in log["coil_events"] if e[1] == "damper_front"]
+    assert len(eng) == 1 and "no coil current" in eng[0][2]
+    assert abs(t_graph - eng[0][0]) < 1.5e-3 and 0.6 <= t_graph < 0.65      # t from the first sample, both
 
 
 def test_all_sensors_lost_fail_safe_observer_reset_and_back():

@@ -16,6 +16,7 @@ nodes in one process, one executor).
 """
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 
@@ -108,7 +109,14 @@ def damper_controller_setup(mapping: dict, settings: GraphSettings) -> DamperCon
                                  output_delay_steps=chain.actuation_delay_steps if at_controller else 0,
                                  accelerometers=T.DAMPER_CONTROLLER in delayed_accelerometer_consumers(
                                      chain.name, params),
-                                 speed_grid_m_s=_speed_grid(chain, params, T.DAMPER_CONTROLLER))
+                                 speed_grid_m_s=_speed_grid(chain, params, T.DAMPER_CONTROLLER),
+                                 driver_lag=_driver_lag(params))
+
+
+def _driver_lag(params) -> float:
+    """The current driver's first-order lag per period in the damper model (``MRDamperPair``), 0 for none."""
+    tau = params.damper.driver_time_constant_s
+    return math.exp(-params.control_period_s / tau) if tau > 0 else 0.0
 
 
 def mr_damper_setup(mapping: dict, settings: GraphSettings) -> MRDamperSetup:

@@ -193,6 +193,8 @@ class RecorderNode(GraphNode):
             return False
         if t is T.PLANT_STATE and not publish_state:
             return False
+        if t is T.COIL_CURRENT:          # optional (only MR dampers have a coil): recorded when there, not awaited
+            return False
         if t is T.CLOCK_TOPIC and not self.lockstep:
             return False
         return bool(running & set(t.publishers) - {self.role})

@@ -57,6 +57,7 @@ from railmr_msgs_py import topics as T
 from railmr_msgs_py.cdr import (
     JointStateDecoder,
     JointStateEncoder,
+    decode_current,
     decode_imu,
     encode_current,
     joint_field,
@@ -64,6 +65,8 @@ from railmr_msgs_py.cdr import (
 from railmr_msgs_py.convert import period_ns
 from railmr_msgs_py.node_runtime import GraphNode, SubscriberCount
 from railmr_msgs_py.streams import StampCollector, StampDelay
+
+from .coil_monitor import CoilCurrentMonitor
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,9 @@ class DamperControllerSetup:
     accelerometers: bool = True
     #: the design speeds (m/s) of a speed-scheduled damper controller: it subscribes to /railmr/vehicle/speed
     speed_grid_m_s: tuple[float, ...] | None = None
+    #: the controller's model of the current driver, ``exp(-dt / driver_time_constant_s)`` (0: none): with
+    #: ``current_limits``, what the coil current feedback should read (railmr_damper.coil_monitor)
+    driver_lag: float = 0.0
 
 
 class DamperControllerNode(GraphNode):
@@ -136,6 +142,19 @@ class DamperControllerNode(GraphNode):
         if self.speed_grid:
             self.require_input(self.create_subscription(T.VEHICLE_SPEED.msg, T.VEHICLE_SPEED.name,
                                                         self.guarded(self._on_speed), qos, raw=True))
+        # damper faults (issue 16): the coil currents the driver reports against what the commands give;
+        # optional (a bench without current feedback publishes none): not waited for
+        self.coil_monitor = None
+        if self.controller is not None and setup.current_limits is not None:
+            self.coil_monitor = CoilCurrentMonitor(
+                *setup.current_limits, setup.driver_lag, rel.coil_tolerance_a, rel.coil_window_samples,
+                rel.coil_bad_samples, max(1, int(round(rel.coil_recover_s / setup.control_period_s))))
+            # what is published stamped c acts at c + (the part of the actuation delay the MR damper applies)
+            self.act_shift_ns = (setup.actuation_delay_steps - setup.output_delay_steps) * self.dt_ns
+            self._coil_guard = self.stamp_guard()
+            self._coil_origin: int | None = None        # the first command's stamp (events: t since it)
+            self.create_subscription(T.COIL_CURRENT.msg, T.COIL_CURRENT.name, self.guarded(self._on_coil), qos,
+                                     raw=True)
         # watchdog state
         self.last_fresh_ns: int | None = None       # stamp of the newest processed sample
         self.last_fresh_mono: int | None = None     # monotonic ns that stamp corresponds to (real time)
@@ -255,6 +274,29 @@ class DamperControllerNode(GraphNode):
     def _publish(self, ns: int, cur) -> None:
         self.cur_pub.publish(encode_current(ns, cur))
         self.last_pub_ns = ns
+        if self.coil_monitor is not None:
+            if self._coil_origin is None:
+                self._coil_origin = ns
+            self.coil_monitor.commanded(ns + self.act_shift_ns, cur)
+
+    def _on_coil(self, data: bytes) -> None:
+        ns, cur = decode_current(data)
+        if not self.admit(self._coil_guard, ns, cur, self.reliability.max_abs_current_a):
+            return
+        m = self.coil_monitor
+        events = m.reported(ns, cur)
+        if not events:
+            return
+        for _ns, damper, what, why in events:
+            if what == "detected":
+                self.get_logger().warning(f"{damper}: {why}")
+            else:
+                self.get_logger().info(f"{damper}: {why}")
+        msg = m.message()
+        if msg:
+            self.set_warning(msg)
+        elif self.warning.startswith("damper fault"):
+            self.set_warning("")
 
     # ----------------------------------------------------------------- watchdog
     def _watch(self) -> None:
@@ -299,6 +341,18 @@ class DamperControllerNode(GraphNode):
         self._watch()
 
     def status(self) -> dict:
-        return {**super().status(), "incomplete_samples_dropped": self.collector.dropped,
-                "failsafe": self.in_failsafe}
+        out = {**super().status(), "incomplete_samples_dropped": self.collector.dropped,
+               "failsafe": self.in_failsafe}
+        m = self.coil_monitor
+        if m is not None:
+            out["coil_samples_compared"] = m.compared
+            out["coil_reports_unmatched"] = m.unmatched
+            for name, n, r, bad in zip(m.names, m.detections, m.residual_max_a, m.faulty):
+                out[f"coil_detections.{name}"] = n
+                out[f"coil_residual_max_a.{name}"] = round(r, 4)
+                out[f"coil_faulty.{name}"] = bad
+            t0 = self._coil_origin or 0
+            out["coil_events"] = " | ".join(f"{(ns - t0) * 1e-9:.3f} {d}: {'recovered' if what == 'recovered' else why}"
+                                            for ns, d, what, why in m.events)
+        return out
 

@@ -8,7 +8,9 @@ The actuation delay (``setup.actuation_delay_steps``) is applied in the stamps, 
 sensing relay: the force of the sample stamped ``t`` uses the current command stamped
 ``t - delay`` (zeros before the first one exists, as the engine's zero-primed FIFO). The
 node computes sample ``t`` as soon as it has both the piston motion of ``t`` and that
-command, and publishes the force stamped ``t``. In real time, a sample still waiting when
+command, and publishes the force stamped ``t`` and the coil currents the dampers carried
+(``/railmr/damper/coil_current``, the driver's feedback: after clipping, the driver lag and any damper
+fault of the fault script). In real time, a sample still waiting when
 a newer piston sample arrives is abandoned (the plant holds the last force) and counted.
 
 Reliability (issue 7, ``reliability`` section):
@@ -38,7 +40,7 @@ import numpy as np
 from railmr_msgs_py import faults as F
 from railmr_msgs_py import reliability as R
 from railmr_msgs_py import topics as T
-from railmr_msgs_py.cdr import JointStateDecoder, JointStateEncoder, decode_current, joint_field
+from railmr_msgs_py.cdr import JointStateDecoder, JointStateEncoder, decode_current, encode_current, joint_field
 from railmr_msgs_py.convert import period_ns
 from railmr_msgs_py.node_runtime import GraphNode
 
@@ -68,6 +70,11 @@ class MRDamperNode(GraphNode):
         self.pub = self.require_output(pub,
                                        T.DAMPER_FORCE)
         self.writer = JointStateEncoder(T.DAMPER_FORCE.frame_id, ("effort",))
+        # the current driver's feedback (issue 16): the coil current each damper carries (MR dampers; an ideal
+        # force actuator has no coil); not waited for (its reader, the damper controller, may not take it)
+        self.has_coil = hasattr(self.actuator, "coil_current_a")
+        if self.has_coil:
+            self.coil_pub = self.create_publisher(T.COIL_CURRENT.msg, T.COIL_CURRENT.name, self.data_writer_qos())
         self.piston_dec = JointStateDecoder(T.PISTON.frame_id, ("position", "velocity"))
         rel = self.reliability
         self.failsafe = np.full(2, float(rel.failsafe_current_a))
@@ -167,6 +174,8 @@ class MRDamperNode(GraphNode):
                 current = self.injector.apply(F.row_of(ns, self.origin_ns, self.dt_ns), current)
             force = self.actuator.step(x, v, current)
             self.pub.publish(self.writer.encode(ns, force))
+            if self.has_coil:
+                self.coil_pub.publish(encode_current(ns, self.actuator.coil_current_a))
             self.count("steps")
 
     def status(self) -> dict:

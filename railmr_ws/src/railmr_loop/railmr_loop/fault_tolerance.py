@@ -17,12 +17,14 @@ faults on the currents the coils carry: the same steps, in the same order, as th
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from itertools import combinations
 
 import numpy as np
 
 from railmr_controller.sensor_monitor import MonitorSettings, SensorMonitor
+from railmr_damper.coil_monitor import CoilCurrentMonitor
 from railmr_msgs_py import faults as F
 from railmr_msgs_py.reliability import ReliabilityParams
 from railmr_plant.plant import Plant
@@ -174,7 +176,8 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
                     ) -> tuple[RunResult, dict]:
     """One run of ``chain`` with ``script`` (see the module docstring); returns the result and a log:
     ``failsafe`` (bool per recorded sample), ``excluded`` ((n, 4) bool), ``events`` (the monitor's
-    detections and recoveries, ``(t_s since the first sample, sensor, what)``)."""
+    detections and recoveries, ``(t_s since the first sample, sensor, what)``), ``coil_events`` (the damper
+    faults the coil-current feedback shows, ``(t_s, damper, why | "recovered")``)."""
     ctrl = monitored(chain, params)
     system = ctrl or chain.system_controller
     damper, actuator = chain.damper_controller, chain.actuator
@@ -194,6 +197,15 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
     sense = deque(np.zeros(4) for _ in range(chain.sensing_delay_steps))
     act = deque(np.zeros(2) for _ in range(chain.actuation_delay_steps))
     last_ns: list[int | None] = [None] * 4
+    # damper faults (issue 16): the coil current the dampers carry against what the commands give, as the
+    # damper controller node judges the driver's feedback (railmr_damper.coil_monitor)
+    coil_mon = None
+    if damper is not None and hasattr(actuator, "coil_current_a"):
+        rel, dp = params.reliability, params.damper
+        lag = math.exp(-dt / dp.driver_time_constant_s) if dp.driver_time_constant_s > 0 else 0.0
+        coil_mon = CoilCurrentMonitor(dp.current_min_a, dp.current_max_a, lag, rel.coil_tolerance_a,
+                                      rel.coil_window_samples, rel.coil_bad_samples,
+                                      max(1, int(round(rel.coil_recover_s / dt))))
     row = 0
     while not plant.finished:
         out = plant.outputs()
@@ -221,6 +233,9 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
         applied = act.popleft()
         coil = act_faults.apply(row, applied)
         force = actuator.step(out.piston_displacement_m, out.piston_velocity_m_s, coil)
+        if coil_mon is not None:
+            coil_mon.commanded((row + chain.actuation_delay_steps) * dt_ns, cur)
+            coil_mon.reported(row * dt_ns, actuator.coil_current_a)
         j = plant.k
         if j >= 0:
             rec["acc"][j], rec["sens"][j] = out.accelerations, out.accelerometers
@@ -237,4 +252,7 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
                        piston_velocity_m_s=rec["v"], active_force_n=rec["fa"], desired_force_n=rec["fd"],
                        damper_force_n=rec["f"], current_a=rec["i"], velocity_estimate_m_s=rec["ve"],
                        alignment_m=plant.track.alignment[w0:w0 + n], cross_level_rad=plant.track.cross_level[w0:w0 + n])
-    return result, {"failsafe": log_fs, "excluded": log_ex, "events": events, "warmup_s": w0 * dt}
+    coil_events = [] if coil_mon is None else [(ns * 1e-9, d, "recovered" if what == "recovered" else why)
+                                                 for ns, d, what, why in coil_mon.events]
+    return result, {"failsafe": log_fs, "excluded": log_ex, "events": events, "coil_events": coil_events,
+                    "warmup_s": w0 * dt}

@@ -67,6 +67,13 @@ class ReliabilityParams:
     #: lock-step every sample waits for its speed. The speed is undelayed, its sample's accelerometers come
     #: through the sensing delay (25 periods later), so 5 means 30 periods overdue
     speed_gap_samples: int = bounded(min=0, max=100000, default=5)
+    #: issue 16, damper faults (railmr_damper.coil_monitor): a damper's reported coil current farther than
+    #: this from what its command gives, in coil_bad_samples of its last coil_window_samples: faulty;
+    #: healthy again after coil_recover_s within it
+    coil_tolerance_a: float = bounded(gt=0.0, max=100.0, unit="A", default=0.1)
+    coil_window_samples: int = bounded(min=1, max=100000, default=20)
+    coil_bad_samples: int = bounded(min=1, max=100000, default=10)
+    coil_recover_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.5)
     restart_nodes: str = ""
     max_restarts: int = bounded(min=0, max=1000, default=3)
     restart_delay_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.2)

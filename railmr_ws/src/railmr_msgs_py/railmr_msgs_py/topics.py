@@ -99,6 +99,12 @@ CURRENT_COMMAND = Topic("/railmr/damper_current_controller/commands", "std_msgs/
 DAMPER_FORCE = Topic("/railmr/damper/force", "sensor_msgs/msg/JointState", DATA, (MR_DAMPER,), (PLANT,),
                      "secondary_suspension", "effort: N",
                      "damper force per damper, positive when resisting a positive piston velocity")
+COIL_CURRENT = Topic("/railmr/damper/coil_current", "std_msgs/msg/Float64MultiArray", DATA, (MR_DAMPER, "bench"),
+                     (DAMPER_CONTROLLER,), "", "A",
+                     "coil current each damper's driver reports it carries at the sample (after clipping, the "
+                     "driver's lag and any damper fault; data = [I_front, I_rear], stamp as the commands); the "
+                     "damper controller compares it with what its commands should give (issue 16; optional: "
+                     "a bench without current feedback leaves it out)")
 PLANT_STATE = Topic("/railmr/plant/state", "trajectory_msgs/msg/JointTrajectory", DATA, (PLANT,), (),
                     "vehicle", "positions: m | rad, velocities: m/s | rad/s, accelerations: m/s^2 | rad/s^2",
                     "ground truth of the 17 DOF (one point, joint_names = the paper's q)")
@@ -119,7 +125,7 @@ READY = Topic("/railmr/ready", "std_msgs/msg/String", LATCHED, ("any",), (), "",
 
 #: Every topic of the contract, in table order.
 ALL_TOPICS = (*ACCEL_TOPICS, *ACCEL_DELAYED_TOPICS, PISTON, ACTIVE_FORCE, DESIRED_FORCE, CURRENT_COMMAND,
-              DAMPER_FORCE, VEHICLE_SPEED, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
+              DAMPER_FORCE, COIL_CURRENT, VEHICLE_SPEED, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
 
 #: topic name -> Topic
 TOPICS_BY_NAME = {t.name: t for t in ALL_TOPICS}

@@ -240,6 +240,11 @@ class KernelMRDampers:
         sa[K.AI:K.AI + 2] = self.i_lo
         self.sa = sa
 
+    @property
+    def coil_current_a(self) -> np.ndarray:
+        """The effective coil currents (after clipping and the driver lag) of the last step."""
+        return self.sa[K.AI:K.AI + 2].copy()
+
     def step(self, piston_displacement_m, piston_velocity_m_s, current_a) -> np.ndarray:
         out = np.empty(2)
         xs, vs, cs = (_c(a).reshape(-1) for a in (piston_displacement_m, piston_velocity_m_s, current_a))

@@ -231,6 +231,10 @@
       max_speed_rate_m_s2: 5.0     # a speed farther than this x dt (+0.5 m/s) from the last plausible one: implausible
       speed_hold_s: 2.0            # implausible speed: the last plausible one this long, then fail-safe (issue 16)
       speed_gap_samples: 5         # real time: a sample's speed message this many periods behind it is missing (as NaN)
+      coil_tolerance_a: 0.1        # damper faults: reported coil current this far from what the command gives ...
+      coil_window_samples: 20      # ... in coil_bad_samples of the last this many samples: faulty (WARN, issue 16)
+      coil_bad_samples: 10
+      coil_recover_s: 0.5          # healthy again after this long within the tolerance
       restart_nodes: ""            # roles `railmr launch` restarts when they die, e.g. "system_controller,damper_controller"
       max_restarts: 3              # per role
       restart_delay_s: 0.2
