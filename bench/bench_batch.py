@@ -53,7 +53,7 @@ def _breakdown(n_seeds: int = 32) -> dict:
     """µs per seed and period of one batch, in this process."""
     from railmr_loop.chains import build_chain
     from railmr_loop.engine import run
-    from railmr_loop.kernels import components, observer_batch
+    from railmr_loop.kernels import components
     from railmr_plant.plant import Plant
     m = _params()
     chain = build_chain("hinf", m)
@@ -67,20 +67,20 @@ def _breakdown(n_seeds: int = 32) -> dict:
         p.sensor_errors(0, p.n_steps)
     t_inputs = time.perf_counter() - t0
     kernel = []
-    orig = observer_batch.run
+    orig = components.batch_run                   # (observer_batch.run, as components calls it)
 
     def timed(*a):
         t = time.perf_counter()
         out = orig(*a)
         kernel.append(time.perf_counter() - t)
         return out
-    observer_batch.run = timed
+    components.batch_run = timed
     try:
         t0 = time.perf_counter()
         components.run_many(m.plant, chain, seeds)
         t_all = time.perf_counter() - t0
     finally:
-        observer_batch.run = orig
+        components.batch_run = orig
     t0 = time.perf_counter()
     for q in seeds[:8]:
         run(m.plant, chain, seed=q)

@@ -251,8 +251,9 @@ def markdown(r: dict) -> list[str]:
                  f"{ls['processes']['connect_s']:.2f} s | |")
     lines += ["", "Not met, and why: the batched aggregate is bound by the per-seed period loop (~10 µs per period per "
               "core on the kernels: BLAS calls on 34- and 54-state vectors, the Bouc–Wen RK4 steps and ANFIS); 2,000× on "
-              "2 cores needs ~1 µs per seed-period, i.e. the seeds vectorised into matrix products, which changes the "
-              "float order (the results would no longer be identical to the per-seed engine, as the issue asks). "
+              "2 cores needs ~1 µs per seed-period: the seeds run batched (one matrix product over the seeds, "
+              "railmr_loop/kernels/observer_batch.py), the per-seed scalar arithmetic is the bound (section "
+              "\"Batched studies\", bench/bench_batch.py). "
               "Across processes each DDS hop costs ~0.2-0.4 ms of wake-up on these 2 cores; the controller side's "
               "4 hops put its p99 above 2 ms while composed it stays below (docs/ros_graph.md).", ""]
     return lines
