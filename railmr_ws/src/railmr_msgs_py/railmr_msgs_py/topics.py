@@ -123,9 +123,10 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DIAG,
 READY = Topic("/railmr/ready", "std_msgs/msg/String", LATCHED, ("any",), (), "", "",
               "readiness handshake: each node publishes its role once all its topics are matched")
 
-#: Every topic of the contract, in table order.
+#: Every topic of the contract, in table order. (:data:`COIL_CURRENT`, optional, is not listed yet: the recorder,
+#: ``railmr topic list`` and the live view do not take it; docs/ros_graph.md)
 ALL_TOPICS = (*ACCEL_TOPICS, *ACCEL_DELAYED_TOPICS, PISTON, ACTIVE_FORCE, DESIRED_FORCE, CURRENT_COMMAND,
-              DAMPER_FORCE, COIL_CURRENT, VEHICLE_SPEED, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
+              DAMPER_FORCE, VEHICLE_SPEED, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
 
 #: topic name -> Topic
 TOPICS_BY_NAME = {t.name: t for t in ALL_TOPICS}
