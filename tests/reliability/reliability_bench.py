@@ -135,6 +135,9 @@ def damper_watchdog(args) -> dict:
             for _ in range(n):
                 k = max(k, (time.time_ns() - t0) // dt)     # a DAQ: the stamp is the sample's wall time
                 ns = t0 + k * dt
+                lead = ns - time.time_ns()
+                if lead > 0:            # and it is not sent before its time (on a quick idle machine the loop
+                    time.sleep(lead * 1e-9)     # outran 1 kHz: stamps > max_stamp_lead_s ahead were rejected)
                 sample(k)
                 k += 1
                 try:
