@@ -1,6 +1,6 @@
 """The fault matrix of docs/reliability.md (issue 16): every fault, in lock-step and in real time at 1 kHz.
 
-Per fault (``hinf``, 300 km/h, seed 1, no warm-up, the fault from ``t = 3 s`` for 1 s (a gap 200 ms), run
+Per fault (``--controller``, default ``hinf-unscheduled``, 300 km/h, seed 1, no warm-up, the fault from ``t = 3 s`` for 1 s (a gap 200 ms), run
 ``6 s``):
 
 * **lock-step**: ``railmr_loop.fault_tolerance.run_with_faults`` (the engine with the lock-step graph's
@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 T0, D, DUR = 3.0, 1.0, 6.0
+#: the chain under test (``--controller``); the tables of docs/reliability.md name theirs
+CONTROLLER = "hinf-unscheduled"
 
 FAULTS = {   # name -> (kind, target, value, duration)
     "stuck carbody_front": ("stuck", "carbody_front", None, D),
@@ -65,9 +67,10 @@ def script_doc(name: str) -> dict:
     return {"seed": 1, "faults": [f]}
 
 
-def params():
+def params(**overrides):
     from railmr_loop.params import load_params
-    return load_params(None, {"simulation.duration_s": DUR, "simulation.warmup_s": 0.0, "simulation.seed": 1})
+    return load_params(None, {"simulation.duration_s": DUR, "simulation.warmup_s": 0.0, "simulation.seed": 1,
+                              **overrides})
 
 
 def window(t: np.ndarray, dur: float) -> np.ndarray:
@@ -91,7 +94,7 @@ def references() -> dict:
                                 for s in ("carbody_front", "carbody_rear")])
     fs, log = run_with_faults(p, build_chain("hinf-unscheduled", p), both, seed=1)
     assert log["failsafe"][int(1.1e3):].all()
-    fault_free, _ = run_with_faults(p, build_chain("hinf-unscheduled", p), F.FaultScript(), seed=1)
+    fault_free, _ = run_with_faults(p, build_chain(CONTROLLER, p), F.FaultScript(), seed=1)
     return {"t": passive.t, "passive": passive.accelerations, "failsafe": fs.accelerations,
             "hinf": fault_free.accelerations}
 
@@ -106,7 +109,8 @@ def onset_s(name: str, t: np.ndarray, accelerometers: np.ndarray, ds: int) -> fl
     return float(t[k[0]]) if k.size else T0
 
 
-def summarize(name: str, events: list, t, acc, accelerometers, ref: dict, ds: int, failsafe_s=None) -> dict:
+def summarize(name: str, events: list, t, acc, accelerometers, ref: dict, ds: int, failsafe_s=None,
+              unmonitored=None) -> dict:
     kind, target, value, dur = FAULTS[name]
     start = onset_s(name, t, accelerometers, ds)
     mine = [(float(te), s, w) for te, s, w in events]
@@ -124,6 +128,9 @@ def summarize(name: str, events: list, t, acc, accelerometers, ref: dict, ds: in
     out["no_worse_than_failsafe"] = all(a <= b for a, b in zip(out["rms"], out["rms_failsafe"]))
     if failsafe_s is not None:
         out["failsafe_s"] = failsafe_s
+    if unmonitored is not None:                  # the same chain and fault with reliability.monitor off
+        out["rms_unmonitored"] = rms3(unmonitored, w)
+        out["vs_unmonitored_pct"] = [round(100 * (a / b - 1), 1) for a, b in zip(out["rms"], out["rms_unmonitored"])]
     return out
 
 
@@ -132,15 +139,19 @@ def lockstep(names, ref) -> list[dict]:
     from railmr_loop.fault_tolerance import run_with_faults
     from railmr_msgs_py import faults as F
     p = params()
-    chain = build_chain("hinf-unscheduled", p)
+    chain = build_chain(CONTROLLER, p)
+    p_off = params(**{"reliability.monitor": False})
+    chain_off = build_chain(CONTROLLER, p_off)
     rows = []
     for name in names:
         if FAULTS[name][0] == "stall":
             rows.append({"fault": name, "lockstep": "n/a: sim time waits for the stopped node (same numbers)"})
             continue
         res, log = run_with_faults(p, chain, F.fault_script_from(script_doc(name)), seed=1)
+        off, _ = run_with_faults(p_off, chain_off, F.fault_script_from(script_doc(name)), seed=1)
         row = summarize(name, log["events"] + log.get("coil_events", []), res.t, res.accelerations, res.accelerometers, ref,
-                        chain.sensing_delay_steps, failsafe_s=float(log["failsafe"].sum() * 1e-3))
+                        chain.sensing_delay_steps, failsafe_s=float(log["failsafe"].sum() * 1e-3),
+                        unmonitored=off.accelerations)
         row["current_finite_in_range"] = bool(np.all(np.isfinite(res.current_a)) and res.current_a.min() >= 0
                                               and res.current_a.max() <= 1.2)
         rows.append(row)
@@ -188,7 +199,7 @@ def realtime(names, ref, railmr: str, compose: bool = False) -> list[dict]:
         import yaml
         script.write_text(yaml.safe_dump(script_doc(name)))
         bag, npz = tmp / "bag", tmp / "run.npz"
-        cmd = [railmr, "launch", "--mode", "realtime", "--controller", "hinf-unscheduled", "--duration", str(DUR), "--seed", "1",
+        cmd = [railmr, "launch", "--mode", "realtime", "--controller", CONTROLLER, "--duration", str(DUR), "--seed", "1",
                "--faults", str(script), "--record", str(bag), "--npz", str(npz), "--quiet-nodes",
                "--ready-timeout", "120", "--set", "simulation.warmup_s:=0.0"] + (["--compose"] if compose else [])
         t0 = time.monotonic()
@@ -237,10 +248,13 @@ def main(argv=None) -> int:
     ap.add_argument("--faults", default=None, help="comma-separated names (default: all)")
     ap.add_argument("--railmr", default=os.path.join(os.path.dirname(sys.executable), "railmr"))
     ap.add_argument("--compose", action="store_true", help="real time: every node in one process (no stalls)")
+    ap.add_argument("--controller", default=CONTROLLER, help=f"the chain (default {CONTROLLER})")
     args = ap.parse_args(argv)
+    globals()["CONTROLLER"] = args.controller
     names = [n.strip() for n in args.faults.split(",")] if args.faults else list(FAULTS)
     ref = references()
-    out = {"T0_s": T0, "duration_s": DUR, "machine": os.uname().nodename, "cpus": os.cpu_count()}
+    out = {"T0_s": T0, "duration_s": DUR, "machine": os.uname().nodename, "cpus": os.cpu_count(),
+           "controller": CONTROLLER}
     if args.only in (None, "lockstep"):
         out["lockstep"] = lockstep(names, ref)
     if args.only in (None, "realtime"):

@@ -132,6 +132,18 @@ def test_gap_collector_hands_out_every_stamp_in_order():
     assert c.put(3, 1, "b3") == [] and c.put(4, 1, "b4") == []
     assert c.put(5, 1, "b5") == [(2, [None, "b2", "c2"])]          # stream 1 is 3 ahead: a gap
     assert c.put(2, 0, "late") == [] and c.late == 1
+    # the speed slot (undelayed, ahead of the accelerometers) does not pace: accelerometers late are not lost
+    c = GapCollector(3, gap_ns=3, pacing=2)
+    assert c.put(9, 2, "v9") == [] and c.put(1, 2, "v1") == []
+    assert c.put(1, 0, "a") == [] and c.put(1, 1, "b") == [(1, ["a", "b", "v1"])]
+    # real time: a speed more than release_ns overdue is given up at once (never delivered, or far behind)
+    c = GapCollector(3, gap_ns=40, pacing=2, release_ns=5)
+    assert c.put(1, 0, "a") == [] and c.put(1, 1, "b") == [(1, ["a", "b", None])]
+    assert c.put(2, 2, "v2") == [] and c.put(9, 0, "a") == []
+    assert c.put(9, 1, "b") == [(2, [None, None, "v2"]), (9, ["a", "b", None])]     # speed at 2: 7 behind 9
+    assert c.put(10, 2, "v10") == [] and c.put(11, 0, "a") == []
+    assert c.put(11, 1, "b") == [(10, [None, None, "v10"])]         # speed at 10: 11 waits for its own
+    assert c.put(11, 2, "v11") == [(11, ["a", "b", "v11"])]
 
 
 # ------------------------------------------------------------------ each fault: detection, reaction, recovery
@@ -226,6 +238,10 @@ def test_single_sensor_fault_no_worse_than_fail_safe(setup):
                           st.floats(0.0, 2.0), st.floats(0.005, 1.0), st.floats(0.001, 5.0)),
                 min_size=1, max_size=5), st.integers(0, 2 ** 16))
 def test_random_fault_scripts_never_give_an_invalid_current(setup, spec, seed):
+    random_script_check(setup, spec, seed)
+
+
+def random_script_check(setup, spec, seed):
     faults = []
     for kind, j, t_s, dur, v in spec:
         target = F.DAMPERS[j % 2] if kind in F.ACTUATOR_KINDS else F.ACCELEROMETERS[j]
@@ -236,27 +252,95 @@ def test_random_fault_scripts_never_give_an_invalid_current(setup, spec, seed):
     assert np.all(np.isfinite(res.damper_force_n)) and np.all(np.isfinite(res.accelerations))
 
 
+# ------------------------------------------------------------------ the speed-scheduled hinf (a detection observer)
+
+HINF_DUR = 2.6
+
+
+@pytest.fixture(scope="module")
+def setup_hinf():
+    from railmr_loop.chains import build_chain
+    from railmr_loop.params import load_params
+    p = load_params(None, {"simulation.duration_s": HINF_DUR, "simulation.warmup_s": 0.01, "simulation.seed": 4})
+    return p, build_chain("hinf", p)
+
+
+def test_hinf_monitored_with_a_detection_observer_and_fault_free_unchanged(setup_hinf):
+    """The scheduled hinf's observer has accelerometer-bias states: the monitor judges the sensors on a
+    detection observer beside it (no bias states), the control observer's reduced filters freeze the excluded
+    sensors' bias states; without a fault the run is the engine's, bit for bit."""
+    from railmr_loop.engine import run as engine_run
+    from railmr_loop.fault_tolerance import monitored
+    p, chain = setup_hinf
+    ctrl = monitored(chain, p)
+    assert ctrl is not None and ctrl.detection is not None and ctrl.detection.n_bias == 0
+    obs = chain.system_controller.replica.ref.observer
+    n_first_bias = obs.n - obs.n_bias
+    L, sd = obs.grid[0].filter_without((2,))
+    assert np.all(L[:, 2] == 0.0) and np.all(L[n_first_bias + 2] == 0.0)      # its column, its bias state's row
+    assert np.abs(L[n_first_bias + np.array([0, 1, 3])]).max() > 0 and np.all(np.isfinite(sd))
+    res, log = run(setup_hinf)
+    ref = engine_run(p.plant, chain, seed=4)
+    assert log["events"] == [] and not log["failsafe"].any()
+    assert np.array_equal(res.accelerations, ref.accelerations) and np.array_equal(res.current_a, ref.current_a)
+
+
+@pytest.mark.parametrize("kind,target,value,how", [
+    ("stuck", "carbody_front", None, "flat"),
+    ("stuck", "bogie_front", None, "flat"),
+    ("noise", "carbody_rear", 0.1, "implausible"),
+    ("noise", "bogie_front", 0.1, "implausible"),
+    ("bias", "carbody_rear", 0.1, "implausible"),
+    ("bias", "bogie_rear", 0.3, "implausible"),
+    ("drop", "carbody_front", 1.0, "no samples"),
+])
+def test_hinf_sensor_fault_detected_excluded_and_recovered(setup_hinf, kind, target, value, how):
+    res, log = run(setup_hinf, fault(kind, target, value))
+    i = F.ACCELEROMETERS.index(target)
+    t_det = next((t for t, s, w in events(log, target) if w != "recovered" and w.startswith(how)), None)
+    assert t_det is not None and T0 - 1e-9 <= t_det <= T0 + 0.1, events(log)     # within 100 ms
+    assert log["excluded"][rows(t_det + 0.002, T0 + D), i].mean() > 0.9          # left out of the update
+    assert not log["failsafe"].any()
+    t_rec = [t for t, s, w in events(log, target) if w == "recovered" and t >= T0 + D]
+    assert t_rec and t_rec[0] <= HINF_DUR - 0.05, events(log)
+    # no other sensor blamed while the faulty one is out (after it is back, the car-body sensor of a bogie
+    # sensor's end is sometimes flagged ~0.3 s later: docs/reliability.md)
+    assert [s for t, s, w in log["events"] if s != target and t < t_rec[0]] == []
+    assert_valid_currents(res)
+
+
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.sampled_from(F.SENSOR_KINDS + F.ACTUATOR_KINDS), st.integers(0, 3),
+                          st.floats(0.0, 2.0), st.floats(0.005, 1.0), st.floats(0.001, 5.0)),
+                min_size=1, max_size=5), st.integers(0, 2 ** 16))
+def test_hinf_random_fault_scripts_never_give_an_invalid_current(setup_hinf, spec, seed):
+    random_script_check(setup_hinf, spec, seed)
+
+
 # ------------------------------------------------------------------ the lock-step graph
 
 @pytest.mark.ros
-def test_lockstep_graph_faults_equal_the_engine_and_are_reported(ros_env, tmp_path):
+@pytest.mark.parametrize("chain_name", ["hinf-unscheduled", "hinf"])
+def test_lockstep_graph_faults_equal_the_engine_and_are_reported(ros_env, tmp_path, chain_name):
     """The graph with a fault script (sensing relay and MR damper inject, the system controller's monitor
     detects and reacts, the damper controller commands the fail-safe current when asked) gives the
-    engine's numbers; /diagnostics says WARN (one sensor excluded) and ERROR (two: fail-safe)."""
+    engine's numbers; /diagnostics says WARN (one sensor excluded) and ERROR (two: fail-safe). ``hinf``: the
+    speed-scheduled chain, its monitor on the detection observer."""
     from railmr_loop.chains import build_chain
     from railmr_loop.fault_tolerance import run_with_faults
     from railmr_loop.params import load_params
     dur, seed = 1.0, 3
     params = write_params(tmp_path / "p.yaml", reliability={"monitor_arm_s": 0.3})
     script, bag, npz = launch_lockstep_with_faults(
-        ros_env, tmp_path, params, "hinf-unscheduled", dur, seed,
+        ros_env, tmp_path, params, chain_name, dur, seed,
         "seed: 1\nfaults:\n"
         "  - {t_s: 0.4, duration_s: 0.3, target: carbody_front, kind: stuck}\n"
         "  - {t_s: 0.5, duration_s: 0.1, target: bogie_rear, kind: drop, value: 1.0}\n"
         "  - {t_s: 0.45, duration_s: 0.2, target: carbody_rear, kind: drop, value: 0.1}\n"
         "  - {t_s: 0.6, duration_s: 0.2, target: damper_front, kind: coil_open}\n")
     prm = load_params(params, {"simulation.duration_s": dur, "simulation.seed": seed})
-    ref, log = run_with_faults(prm, build_chain("hinf-unscheduled", prm), F.load_fault_script(script), seed=seed)
+    ref, log = run_with_faults(prm, build_chain(chain_name, prm), F.load_fault_script(script), seed=seed)
     assert log["failsafe"].any() and log["excluded"].any()
     with np.load(npz) as z:
         for key in ("accelerations", "damper_force_n"):

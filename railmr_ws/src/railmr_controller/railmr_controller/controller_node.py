@@ -77,7 +77,10 @@ class SystemControllerNode(GraphNode):
             rel = self.reliability
             gap = (rel.monitor_gap_samples if self.lockstep else rel.monitor_realtime_gap_samples) * dt_ns
             # (a speed-scheduled chain: the speed is the fifth slot of a sample, as in the plain collector)
-            self.collector = GapCollector(5 if self.speed_grid else 4, gap)
+            # (its speed does not pace the gaps; in real time a speed speed_gap_samples overdue is given up
+            # at once, as by the plain speed collector: judged missing, held, then fail-safe)
+            release = None if self.lockstep or not self.speed_grid else rel.speed_gap_samples * dt_ns
+            self.collector = GapCollector(5 if self.speed_grid else 4, gap, pacing=4, release_ns=release)
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)
@@ -133,6 +136,16 @@ class SystemControllerNode(GraphNode):
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)
             self._step_monitored(k, acc)
+            self._note_speed_failsafe()
+
+    def _note_speed_failsafe(self) -> None:
+        """No plausible speed for longer than the hold: the damper controller commands the fail-safe current
+        (it judges the same speeds), so the controller's replica of the damper side is told the coils carry
+        it (its damper model, which the observers' force input comes from, follows the real current)."""
+        sig = self._speed_signal
+        note = getattr(self.controller, "note_coil_current", None)
+        if sig is not None and sig.state == R.SPEED_LOST and note is not None:
+            note(np.full(2, float(self.reliability.failsafe_current_a)))
 
     def _step_monitored(self, ns: int, acc: np.ndarray) -> None:
         c = self.controller
@@ -200,6 +213,8 @@ class SystemControllerNode(GraphNode):
             self.pub.publish(self.writer.encode(ns, fa, self.controller.predicted_piston_velocity_m_s))
         else:
             self.pub.publish(self.writer.encode(ns, self.controller.step(acc)))
+        if speed is not None:
+            self._note_speed_failsafe()
         self.count("steps")
 
     def status(self) -> dict:

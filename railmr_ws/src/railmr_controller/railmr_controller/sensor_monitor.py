@@ -47,6 +47,9 @@ SETTLE_S = 0.5
 #: below this fraction of that filter's innovation sd for it (measured fault-free, 0.5 s windows: car body
 #: <= 0.0019 m/s^2 against 0.3 x 0.0107; bogie <= 0.17 against 0.3 x 0.24: a bogie sensor may wait longer)
 OFFSET_CLEAR = 0.3
+#: while the monitor arms, the innovation variance is the mean square of the innovations seen, with the
+#: filter's own variance counted as this many samples (then the EWMA of ``monitor_sigma_tau_s``)
+SIGMA_PRIOR_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,7 @@ class SensorMonitor:
         self.n_complete = 0                         # samples with all four present (arming counts these)
         self.k = 0
         self.var = None if self.sd_full is None else np.array(self.sd_full ** 2, dtype=float)
+        self.n_learn = 0                            # samples the arming mean square has taken
         self.last = np.full(n, np.nan)
         self.flat = np.zeros(n, dtype=np.int64)
         self.miss_run = np.zeros(n, dtype=np.int64)
@@ -253,6 +257,11 @@ class SensorMonitor:
             sd = self._sd_out(faulty_before & ~self.gap)
         else:
             sd = np.sqrt(np.maximum(self.var, s.sigma_floor_m_s2 ** 2))
+            if not present.all():
+                # this sample's update goes without the missing ones: the others' innovations are those of the
+                # filter without them, no smaller than that filter's sd (seen with the scheduled hinf's
+                # observer: a bogie sensor in a gap, the car-body sensor of its end flagged at 5 learnt sds)
+                sd = np.maximum(sd, self._sd_out(~present))
         if settling:                                   # just readmitted: no smaller than the filter without it
             back = faulty_before.copy()
             back[self.settling] = True
@@ -274,7 +283,15 @@ class SensorMonitor:
         self.hits[:, :-1] = self.hits[:, 1:]
         self.hits[:, -1] = hit
         healthy = not faulty_before.any() and present.all() and not settling
-        if healthy and (not hit.any() or not armed):   # learn the sd while everything is plausible
+        if healthy and not armed:
+            # arming: the mean square of the innovations so far, the filter's own sd as a prior worth
+            # SIGMA_PRIOR_SAMPLES (a filter designed on a pessimistic noise model, as the scheduled hinf's
+            # 0.08 m/s^2, has an innovation sd several times the real one: an EWMA from it would still be
+            # ~3x too large when the monitor arms)
+            self.n_learn += 1
+            w = 1.0 / (SIGMA_PRIOR_SAMPLES + self.n_learn)
+            self.var = (1.0 - w) * self.var + w * r * r
+        elif healthy and not hit.any():                # learn the sd while everything is plausible
             self.var = self.alpha * self.var + (1.0 - self.alpha) * r * r
         if not armed:
             return

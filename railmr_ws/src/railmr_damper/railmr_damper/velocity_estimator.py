@@ -245,6 +245,7 @@ class PlantObserver:
         P = solve_discrete_are(Phi.T, Cy.T, Qd, R)
         L = P @ Cy.T @ np.linalg.inv(Cy @ P @ Cy.T + R)
         self.n, self.n_p, self.n_bias, self.dt = n, n_p, n_b, float(dt)
+        self.plant_params = plant_params             # the design model (a second filter on it: issue 16's monitor)
         self.Phi, self.Gam, self.Cy, self.Dy, self.L = Phi, Gam, Cy, Dy, L
         self._Qd, self._R = Qd, R
         # plant input u = -F (damper convention F)
@@ -259,26 +260,52 @@ class PlantObserver:
             cb[j, N_DOF + 0], cb[j, N_DOF + 1], cb[j, N_DOF + 2] = 1.0, s * vp.l, -vp.h2
         self.carbody_rows = cb
         self._pred_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._without: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._twins: dict[ObserverParams, PlantObserver] = {}
         self.reset()
 
     def reset(self) -> None:
         self.x = np.zeros(self.n)
+
+    def twin(self, params: ObserverParams) -> PlantObserver:
+        """An observer of the same design model and speed with other settings (built once per settings)."""
+        if params not in self._twins:
+            self._twins[params] = PlantObserver(self.plant_params, self.dt, params, speed_m_s=self.speed_m_s)
+        return self._twins[params]
 
     def filter_without(self, excluded) -> tuple[np.ndarray, np.ndarray]:
         """The steady-state Kalman filter on the accelerometers not in ``excluded`` (indices 0-3):
         ``(L, sd)``, the gain (n x 4, the excluded sensors' columns zero) and the standard deviation of
         each sensor's innovation ``y - Cy x_prior - Dy u`` under that filter (all four, the excluded ones
         included: what their prediction error is). A sensor found faulty is left out of the update by
-        swapping this gain in (issue 16); ``excluded`` empty: :attr:`L`."""
-        drop = sorted({int(i) for i in excluded})
+        swapping this gain in (issue 16); ``excluded`` empty: :attr:`L`.
+
+        With accelerometer-bias states an excluded sensor's bias walk is not observable from the others (the
+        full problem has no stabilising Riccati solution): the reduced filter is solved without those bias
+        states (they do not couple to the rest: zero rows of A, their own process noise, only their own
+        sensor reads them), their gain rows are zero, so each stays at its last estimate while its sensor is
+        out and that sensor's prediction carries it. Its walk's growing uncertainty (``bias_rate_m_s2``^2 per
+        s: 1e-6 (m/s^2)^2 per s at the shipped 1e-3, against a car-body innovation variance of ~1e-4) is left
+        out of the sd."""
+        drop = tuple(sorted({int(i) for i in excluded}))
+        if drop not in self._without:            # solved once per observer (a Riccati equation each)
+            self._without[drop] = self._solve_without(drop)
+        L, sd = self._without[drop]
+        return L.copy(), sd.copy()
+
+    def _solve_without(self, drop: tuple) -> tuple[np.ndarray, np.ndarray]:
         keep = [i for i in range(4) if i not in drop]
         L = np.zeros_like(self.L)
-        if keep:
-            C, R = self.Cy[keep], self._R[np.ix_(keep, keep)]
-            P = solve_discrete_are(self.Phi.T, C.T, self._Qd, R)
-            L[:, keep] = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
-        else:
+        if not keep:
             return L, np.full(4, np.inf)
+        first_bias = self.n - self.n_bias
+        states = [s for s in range(self.n) if s < first_bias or (s - first_bias) not in drop]
+        ix = np.ix_(states, states)
+        C, R = self.Cy[np.ix_(keep, states)], self._R[np.ix_(keep, keep)]
+        P_kept = solve_discrete_are(self.Phi[ix].T, C.T, self._Qd[ix], R)
+        L[np.ix_(states, keep)] = P_kept @ C.T @ np.linalg.inv(C @ P_kept @ C.T + R)
+        P = np.zeros_like(self._Qd)
+        P[ix] = P_kept
         S = self.Cy @ P @ self.Cy.T + self._R
         return (self.L.copy() if not drop else L), np.sqrt(np.diag(S))
 
@@ -330,6 +357,7 @@ class ScheduledObserver(PlantObserver):
             raise ValueError("the grid observers must have the same states")
         self.grid, self.schedule = list(grid), schedule
         self.params, self.n, self.n_p, self.n_bias, self.dt = o0.params, o0.n, o0.n_p, o0.n_bias, o0.dt
+        self.plant_params = o0.plant_params
         self.damper_rows, self.carbody_rows = o0.damper_rows, o0.carbody_rows
         self._stacks = {k: np.stack([getattr(o, k) for o in grid]) for k in self._BLENDED}
         self._pred_stacks: dict[int, tuple[np.ndarray, np.ndarray]] = {}

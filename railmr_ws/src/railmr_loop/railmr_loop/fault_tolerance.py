@@ -25,6 +25,7 @@ import numpy as np
 
 from railmr_controller.sensor_monitor import MonitorSettings, SensorMonitor
 from railmr_damper.coil_monitor import CoilCurrentMonitor
+from railmr_damper.velocity_estimator import ObserverParams
 from railmr_msgs_py import faults as F
 from railmr_msgs_py.reliability import ReliabilityParams
 from railmr_plant.plant import Plant
@@ -32,8 +33,11 @@ from railmr_plant.plant import Plant
 from .engine import Chain, RunResult
 from .kernels import observer_chain as K
 from .kernels.components import KernelShapingController
-from .kernels.monitor import predict_accelerometers, routine_step
+from .kernels.monitor import detection_predict, detection_update, predict_accelerometers, routine_step
 from .params import RailmrParams
+
+#: the detection observer's accelerometer noise (m/s^2): the issue-4 observer's (velocity_estimator default)
+DETECTION_NOISE_M_S2 = 0.01
 
 
 def _c(a) -> np.ndarray:
@@ -54,19 +58,57 @@ class MonitoredShapingController:
 
     monitored = True
 
-    def __init__(self, inner: KernelShapingController, rel: ReliabilityParams):
+    def __init__(self, inner: KernelShapingController, rel: ReliabilityParams, nominal_speed_m_s: float | None = None):
         self.inner = inner
         self.dt = inner.dt
         rep = inner.replica
-        obs = rep.ref.observer
-        self._L0 = rep.ob[4]
+        control_obs = rep.ref.observer
+        # speed-scheduled observers (issue 14): the filters without a sensor, and the monitor's sds, are those
+        # of the grid design nearest the chain's nominal speed (simulation.speed_kmh)
+        grid = getattr(control_obs, "grid", None) or [control_obs]
+        self._schedule = getattr(control_obs, "schedule", None)
+        g = 0
+        if self._schedule is not None and nominal_speed_m_s is not None:
+            i, j, a = self._schedule.weights(float(nominal_speed_m_s))
+            g = i if a < 0.5 else j
+        control_nominal = grid[g]
+        # the filter the monitor judges the accelerometers on: the control observer itself, unless it models
+        # accelerometer biases (the scheduled hinf: noise 0.08 m/s^2 and a bias walk per sensor, built to
+        # ride through sensor errors, so a bias step is partly taken as the sensor's bias and a bogie
+        # sensor's innovation is ~0.1 m/s^2 RMS: measured, bias 0.3 m/s^2 on a bogie sensor undetected);
+        # then a detection observer beside it: the issue-4 filter (no bias states, DETECTION_NOISE_M_S2) on
+        # the same design model and speed grid (its matrices blended in V like the control observer's), the
+        # same damper-model forces and the monitor's choice of sensors
+        self.detection = None
+        obs = control_nominal
+        if getattr(control_obs, "n_bias", 0):
+            settings = ObserverParams(noise_m_s2=DETECTION_NOISE_M_S2, track_scale=control_obs.params.track_scale)
+            det_grid = [o.twin(settings) for o in grid]
+            obs = self.detection = det_grid[g]
+            self._det_stacks = tuple(_c(np.stack([getattr(o, k) for o in det_grid]))
+                                     for k in ("Phi", "_GF", "Cy", "_DF", "L"))
+            self._det_ob = tuple(_c(st[g]) for st in self._det_stacks[:4])
+            self._det_L0 = _c(self._det_stacks[4][g])
+            self._det_speed = None
+            self._det_gains: dict[tuple, np.ndarray] = {(): self._det_L0}
+            self._det_x, self._det_xp, self._det_yp = np.zeros(obs.n), np.zeros(obs.n), np.zeros(4)
+        # the full gain: kept on the replica, so that a controller wrapped again after a run that ended with a
+        # sensor excluded (its reduced gain still in the tuple) starts from the full one
+        self._L0 = getattr(rep, "unmonitored_gain", None)
+        if self._L0 is None:
+            self._L0 = rep.unmonitored_gain = rep.ob[4]
         _, sd_full = obs.filter_without(())
         self._gains: dict[tuple, np.ndarray] = {(): self._L0}
         sds: dict[tuple, np.ndarray] = {}
         for n in (1, 2, 3):                       # every filter on a subset of the sensors (~0.3 s here)
             for key in combinations(range(4), n):
                 L, sd = obs.filter_without(key)
-                self._gains[key], sds[key] = _c(L), sd
+                sds[key] = sd
+                if self.detection is None:
+                    self._gains[key] = _c(L)
+                else:                             # the control observer's own reduced filters (bias walks frozen)
+                    self._det_gains[key] = _c(L)
+                    self._gains[key] = _c(control_nominal.filter_without(key)[0])
         self.monitor = SensorMonitor(MonitorSettings.from_reliability(rel), self.dt, sd_full, sds)
         self.monitor.fast = routine_step          # the routine period compiled (the same arithmetic)
         self.failsafe_current = np.full(2, float(rel.failsafe_current_a))
@@ -75,11 +117,26 @@ class MonitoredShapingController:
         self._key: tuple = ()
         self.failsafe = False
         self._fs_run = 0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load) the monitor's kernels now, not inside the first period of a real-time run."""
+        m = self.monitor
+        z4 = np.zeros(4)
+        routine_step(z4, z4, z4.copy(), np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64), np.ones(4),
+                     z4.copy(), np.zeros((4, 5), dtype=bool), np.zeros(4, dtype=np.int64),
+                     np.ones(4, dtype=np.int64), z4.copy(), m._cfg, m._icfg)
+        if self.detection is not None:
+            n = self._det_x.size
+            detection_predict(self._det_ob, np.zeros(n), np.zeros(2), np.zeros(n), np.zeros(4))
+            detection_update(self._det_L0, np.zeros(n), z4, z4, np.zeros(4, dtype=bool), np.zeros(n))
 
     # the SystemController interface
     def reset(self) -> None:
         self.inner.reset()
+        self._key = None                          # put the full gain in, whatever the tuple holds
         self._set_gain(())
+        self._reset_detection()
         self.monitor.reset()
         self.failsafe = False
         self._fs_run = 0
@@ -88,12 +145,17 @@ class MonitoredShapingController:
         """Reset the observer (and the whole controller state) and the monitor; fail-safe until re-armed."""
         self.inner.reset()
         self._set_gain(())
+        self._reset_detection()
         self.monitor.restart(why)
         self._fs_run = 0
 
     @property
     def predicted_piston_velocity_m_s(self) -> np.ndarray:
         return self.inner.predicted_piston_velocity_m_s
+
+    def note_coil_current(self, current) -> None:
+        """:meth:`KernelShapingController.note_coil_current` (the damper side's fail-safe for another reason)."""
+        self.inner.note_coil_current(current)
 
     def step(self, accelerometers) -> np.ndarray:
         return self.step_sample(accelerometers)
@@ -105,6 +167,11 @@ class MonitoredShapingController:
         set_speed = getattr(self.inner, "set_speed", None)
         if set_speed is None:
             return
+        if self.detection is not None and self._schedule is not None and speed_m_s != self._det_speed:
+            self._det_speed = speed_m_s            # the detection filter blended in V (in place)
+            i, j, a = self._schedule.weights(float(speed_m_s))
+            for out, st in zip((*self._det_ob, self._det_L0), self._det_stacks):
+                np.add((1.0 - a) * st[i], a * st[j], out=out)
         key = self._key
         if key != ():       # the schedule blends the observer's matrices in place: into the full gain only
             r = self.inner.replica
@@ -125,6 +192,17 @@ class MonitoredShapingController:
         predict_accelerometers(r.ob, r.x, r.st, K.FOBS, out)
         return out
 
+    def _reset_detection(self) -> None:
+        if self.detection is not None:
+            self._det_x[:] = 0.0
+
+    def _detection_predicted(self) -> np.ndarray:
+        """The detection observer's prediction of this period's accelerometers (its prior kept for its
+        update), with the replica's damper-model force over the last period, as the control observer's."""
+        f = self.inner.replica.st[K.FOBS:K.FOBS + 2].copy()
+        detection_predict(self._det_ob, self._det_x, f, self._det_xp, self._det_yp)
+        return self._det_yp.copy()
+
     def _gain(self, key: tuple) -> np.ndarray:
         L = self._gains.get(key)
         if L is None:                             # all four out: the model alone
@@ -134,7 +212,7 @@ class MonitoredShapingController:
     def _set_gain(self, key: tuple) -> None:
         if key != self._key:
             r = self.inner.replica
-            r.ob = (*r.ob[:4], self._gain(key), *r.ob[5:])
+            r.ob = (*r.ob[:4], self._gain(key) if key else self._L0, *r.ob[5:])
             self._key = key
 
     def step_sample(self, values, t: float | None = None) -> np.ndarray:
@@ -148,10 +226,23 @@ class MonitoredShapingController:
             # plant model without the passive dampers drifts): start it over from the sensors
             self._restart(f"fail-safe for {self._fs_run * self.dt:g} s")
             yp = self.predicted_accelerometers()
-        excluded = self.monitor.update(v, yp, t)
-        self._set_gain(tuple(int(i) for i in np.flatnonzero(excluded)))
+        if self.detection is not None:
+            yp_mon = self._detection_predicted()
+            if not (np.all(np.isfinite(yp_mon)) and np.max(np.abs(yp_mon)) <= self.accel_limit):
+                self._restart("its detection filter's prediction is absurd")
+                yp, yp_mon = self.predicted_accelerometers(), self._detection_predicted()
+        else:
+            yp_mon = yp
+        excluded = self.monitor.update(v, yp_mon, t)
+        key = tuple(int(i) for i in np.flatnonzero(excluded))
+        self._set_gain(key)
         acc = np.where(excluded, yp, v) if excluded.any() else v
         force = self.inner.step(acc)
+        if self.detection is not None:
+            L = self._det_gains.get(key)
+            if L is None:                         # all four out: the model alone
+                L = self._det_gains[key] = np.zeros_like(self._det_L0)
+            detection_update(L, self._det_xp, np.where(excluded, 0.0, v), self._det_yp, excluded, self._det_x)
         self.failsafe = self.monitor.failsafe
         self._fs_run = self._fs_run + 1 if self.failsafe and not self.monitor.hold_failsafe else 0
         if self.failsafe:
@@ -164,12 +255,8 @@ def monitored(chain: Chain, params: RailmrParams):
     observer) or ``reliability.monitor`` is off."""
     if not params.reliability.monitor or not isinstance(chain.system_controller, KernelShapingController):
         return None
-    if getattr(chain.system_controller.replica.ref.observer, "n_bias", 0):
-        # an observer with accelerometer-bias states (issue 14's hinf): without a sensor, that sensor's bias
-        # state is undetectable and the reduced filters do not exist (the Riccati equation has no
-        # stabilising solution); the monitor would have to drop the bias state with the sensor (not done)
-        return None
-    return MonitoredShapingController(chain.system_controller, params.reliability)
+    return MonitoredShapingController(chain.system_controller, params.reliability,
+                                      nominal_speed_m_s=params.plant.simulation.speed_m_s)
 
 
 def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, seed: int | None = None
@@ -206,9 +293,15 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
         coil_mon = CoilCurrentMonitor(dp.current_min_a, dp.current_max_a, lag, rel.coil_tolerance_a,
                                       rel.coil_window_samples, rel.coil_bad_samples,
                                       max(1, int(round(rel.coil_recover_s / dt))))
+    # speed scheduling (issue 14), as in railmr_loop.engine.run: the controllers read the present sample's speed
+    schedule = [c.set_speed for c in (system, damper) if c is not None and hasattr(c, "set_speed")]
     row = 0
     while not plant.finished:
         out = plant.outputs()
+        if schedule:
+            v = plant.speed_m_s
+            for set_speed in schedule:
+                set_speed(v)
         sense.append(out.accelerometers.copy())
         seen = sense.popleft()
         ns = row * dt_ns

@@ -95,10 +95,19 @@ class GapCollector:
     stream's sample of that stamp will not come (issue 16): a stream is known to have missed stamp
     ``k`` when it has delivered a newer stamp (streams are in stamp order: the stamp guard rejects the
     rest), or when another stream is ``gap_ns`` ahead of ``k`` (a silent stream). :meth:`put` returns
-    the ``[(ns, values), ...]`` now complete or decided."""
+    the ``[(ns, values), ...]`` now complete or decided.
 
-    def __init__(self, n: int, gap_ns: int):
+    ``pacing``: only the first ``pacing`` streams count as "ahead" (default all): the vehicle speed of a
+    speed-scheduled sample comes from the plant, not through the sensing relay, and may run ahead of the
+    accelerometers in lock-step; counted, it gave up accelerometer samples that were only late (seen in
+    lock-step, timing-dependent). ``release_ns`` (real time, issue 16: like :class:`StampCollector`'s optional
+    slot): a stream after the pacing ones whose newest stamp is older than ``k - release_ns`` (or that never
+    delivered) is given up for ``k`` at once, without waiting for the gap."""
+
+    def __init__(self, n: int, gap_ns: int, pacing: int | None = None, release_ns: int | None = None):
         self.n, self.gap_ns = n, int(gap_ns)
+        self.pacing = n if pacing is None else int(pacing)
+        self.release_ns = None if release_ns is None else int(release_ns)
         self.pending: dict[int, list] = {}
         self.last: list[int | None] = [None] * n
         self.done_ns: int | None = None
@@ -114,18 +123,28 @@ class GapCollector:
         vals[slot] = value
         if self.last[slot] is None or ns > self.last[slot]:
             self.last[slot] = ns
-        newest = max(x for x in self.last if x is not None)
+        newest = max((x for x in self.last[:self.pacing] if x is not None), default=None)
+        if newest is None:
+            return []
         out = []
         while self.pending:
             k = min(self.pending)
             vals = self.pending[k]
-            if newest - k < self.gap_ns and any(
-                    v is None and (self.last[j] is None or self.last[j] <= k) for j, v in enumerate(vals)):
+            if newest - k < self.gap_ns and any(self._waits(j, k) for j, v in enumerate(vals) if v is None):
                 break
             del self.pending[k]
             self.done_ns = k
             out.append((k, vals))
         return out
+
+    def _waits(self, j: int, k: int) -> bool:
+        """Whether stamp ``k`` still waits for stream ``j`` (its value missing so far)."""
+        last = self.last[j]
+        if last is not None and last > k:
+            return False                    # it delivered a newer stamp: in order, so it skipped k
+        if j >= self.pacing and self.release_ns is not None:
+            return last is not None and last >= k - self.release_ns
+        return True
 
 
 class Stats:

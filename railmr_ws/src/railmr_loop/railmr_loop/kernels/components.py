@@ -205,6 +205,11 @@ class KernelShapingController:
         self.predicted_piston_velocity_m_s = np.zeros(2)
         self.replica_current_a, self.replica_desired_force_n = np.zeros(2), np.zeros(2)
 
+    def note_coil_current(self, current) -> None:
+        """The coils got ``current`` (the fail-safe current the damper side commanded, e.g. for a lost speed
+        signal, issue 16): the replica's rate limit and damper model continue from it."""
+        self.replica.note_current(current)
+
     @property
     def demand_n(self) -> np.ndarray:
         return self.sh[K.SDEM:K.SDEM + 2].copy()

@@ -77,3 +77,24 @@ def predict_accelerometers(ob, x, st, fobs, out):
     Phi, GF, Cy, DF = ob[0], ob[1], ob[2], ob[3]
     f = st[fobs:fobs + 2].copy()
     out[:] = np.dot(Cy, np.dot(Phi, x) + np.dot(GF, f)) + np.dot(DF, f)
+
+
+@njit(cache=True)
+def detection_predict(ob, x, f, xp, yp):
+    """The monitor's detection observer (a filter beside the control observer, see
+    :class:`railmr_loop.fault_tolerance.MonitoredShapingController`), its prior: ``xp = Phi x + GF f``,
+    ``yp = Cy xp + DF f``; ``ob`` = (Phi, GF, Cy, DF)."""
+    Phi, GF, Cy, DF = ob[0], ob[1], ob[2], ob[3]
+    xp[:] = np.dot(Phi, x) + np.dot(GF, f)
+    yp[:] = np.dot(Cy, xp) + np.dot(DF, f)
+
+
+@njit(cache=True)
+def detection_update(L, xp, y, yp, excluded, x):
+    """Its correction: ``x = xp + L (y - yp)``, the excluded sensors' innovations zero (their columns of the
+    reduced gain ``L`` are zero as well)."""
+    r = np.zeros(y.shape[0])
+    for i in range(y.shape[0]):
+        if not excluded[i]:
+            r[i] = y[i] - yp[i]
+    x[:] = xp + np.dot(L, r)
