@@ -76,6 +76,8 @@ class SystemControllerNode(GraphNode):
             # with skews of many periods: 10 turned that jitter into missing samples and fail-safes)
             rel = self.reliability
             gap = (rel.monitor_gap_samples if self.lockstep else rel.monitor_realtime_gap_samples) * dt_ns
+            if not self.lockstep:
+                self.controller.monitor.use_z_jump_samples(rel.monitor_realtime_z_jump_samples)
             # (a speed-scheduled chain: the speed is the fifth slot of a sample, as in the plain collector)
             # (its speed does not pace the gaps; in real time a speed speed_gap_samples overdue is given up
             # at once, as by the plain speed collector: judged missing, held, then fail-safe)

@@ -33,6 +33,7 @@ restarts: fail-safe until it has armed again on ``monitor_arm_s`` of complete sa
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -68,6 +69,7 @@ class MonitorSettings:
     failsafe_count: int = 2
     mean_z: float = 4.0
     z_jump: float = 12.0
+    z_jump_samples: int = 1
     mean_tau_s: float = 0.02
 
     @classmethod
@@ -77,7 +79,8 @@ class MonitorSettings:
                    recover_s=rel.monitor_recover_s, probation_s=rel.monitor_probation_s,
                    sigma_tau_s=rel.monitor_sigma_tau_s, sigma_floor_m_s2=rel.monitor_sigma_floor_m_s2,
                    failsafe_count=rel.monitor_failsafe_count, mean_z=rel.monitor_mean_z,
-                   mean_tau_s=rel.monitor_mean_tau_s, z_jump=rel.monitor_z_jump)
+                   mean_tau_s=rel.monitor_mean_tau_s, z_jump=rel.monitor_z_jump,
+                   z_jump_samples=rel.monitor_z_jump_samples)
 
 
 class SensorMonitor:
@@ -102,8 +105,8 @@ class SensorMonitor:
         self.reset()
         self._cfg = np.array([settings.z, settings.z_jump, settings.mean_z, self.alpha, self.beta,
                               settings.sigma_floor_m_s2])
-        self._icfg = np.array([settings.hits, settings.flat_samples, self.n_probation + self.n_recover],
-                              dtype=np.int64)
+        self._icfg = np.array([settings.hits, settings.flat_samples, self.n_probation + self.n_recover,
+                               settings.z_jump_samples], dtype=np.int64)
         self._none = np.zeros(len(SENSORS), dtype=bool)
 
     def restart(self, why: str) -> None:
@@ -141,11 +144,18 @@ class SensorMonitor:
         self.excluded = np.zeros(n, dtype=bool)     # this sample: left out of the update
         self.failsafe = False
         self.z = np.zeros(n)
+        self.jump_run = np.zeros(n, dtype=np.int64)     # consecutive samples beyond monitor_z_jump
         self.win_sum, self.win_n = np.zeros(n), np.zeros(n, dtype=int)   # excluded: offset over the clean window
         self.mean = np.zeros(n)                     # EWMA of the signed normalised innovation
         self.settling = -1                          # readmitted sensor whose filter is re-converging
         self.t = 0.0
         self.events: list[tuple[float, str, str]] = []   # (t s, sensor, what): detections and recoveries
+
+    def use_z_jump_samples(self, n: int) -> None:
+        """Judge the single-sample jump over ``n`` consecutive samples (real time:
+        ``monitor_realtime_z_jump_samples``)."""
+        self.s = dataclasses.replace(self.s, z_jump_samples=int(n))
+        self._icfg[3] = int(n)
 
     @property
     def armed(self) -> bool:
@@ -182,7 +192,7 @@ class SensorMonitor:
                 and self.n_complete + 1 >= self.n_arm and not self.faulty.any()
                 and not (self.settling >= 0 and self.k - self.readmitted[self.settling] < self.n_settle)
                 and fast(v, predicted, self.last, self.flat, self.miss_run, self.var, self.mean, self.hits,
-                         self.clean, self.hold, self.z, self._cfg, self._icfg)):
+                         self.clean, self.hold, self.z, self.jump_run, self._cfg, self._icfg)):
             self.n_complete += 1                       # a routine sample, done by the compiled kernel
             self.excluded = self._none
             self.failsafe = False
@@ -280,6 +290,7 @@ class SensorMonitor:
         if (self.faulty & self.gap & present).any():
             return                   # back after a gap: the filter re-converges on it (fail-safe if 2+ had gaps)
         hit = (z > s.z) & present
+        self.jump_run = np.where((z > s.z_jump) & present, self.jump_run + 1, 0)
         self.hits[:, :-1] = self.hits[:, 1:]
         self.hits[:, -1] = hit
         healthy = not faulty_before.any() and present.all() and not settling
@@ -296,13 +307,15 @@ class SensorMonitor:
         if not armed:
             return
         n_hits = self.hits.sum(axis=1)
-        cand = [i for i in range(4) if n_hits[i] >= s.hits or abs(self.mean[i]) > s.mean_z or z[i] > s.z_jump]
+        cand = [i for i in range(4) if n_hits[i] >= s.hits or abs(self.mean[i]) > s.mean_z
+                or self.jump_run[i] >= s.z_jump_samples]
         if not cand:
             return
         if not faulty_before.any():
             worst = max(cand, key=lambda i: z[i])      # the culprit; its error shows in the others too
             self._flag(worst, f"implausible: innovation {r[worst]:+.3g} m/s^2 = {z[worst]:.0f} sd")
             self.hits[:] = False
+            self.jump_run[:] = 0
             self.mean[:] = 0.0
             problem[worst] = True
         else:
@@ -313,6 +326,7 @@ class SensorMonitor:
                     self._flag(i, f"implausible: innovation {r[i]:+.3g} m/s^2 = {z[i]:.0f} sd")
                     problem[i] = True
             self.hits[:] = False
+            self.jump_run[:] = 0
             self.mean[:] = 0.0
 
     # ------------------------------------------------------------------ reporting

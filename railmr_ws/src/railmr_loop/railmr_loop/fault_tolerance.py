@@ -125,7 +125,7 @@ class MonitoredShapingController:
         z4 = np.zeros(4)
         routine_step(z4, z4, z4.copy(), np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64), np.ones(4),
                      z4.copy(), np.zeros((4, 5), dtype=bool), np.zeros(4, dtype=np.int64),
-                     np.ones(4, dtype=np.int64), z4.copy(), m._cfg, m._icfg)
+                     np.ones(4, dtype=np.int64), z4.copy(), np.zeros(4, dtype=np.int64), m._cfg, m._icfg)
         if self.detection is not None:
             n = self._det_x.size
             detection_predict(self._det_ob, np.zeros(n), np.zeros(2), np.zeros(n), np.zeros(4))

@@ -93,6 +93,10 @@ class ReliabilityParams:
     monitor_failsafe_count: int = bounded(min=1, max=4, default=2)
     monitor_reset_s: float = bounded(gt=0.0, max=600.0, unit="s", default=1.0)
     monitor_z_jump: float = bounded(gt=1.0, max=1e6, default=12.0)
+    #: ... in this many consecutive samples (1: one sample is enough)
+    monitor_z_jump_samples: int = bounded(min=1, max=10, default=1)
+    #: the same in real time (a late command, held by the plant, gives one-sample spikes: docs/reliability.md)
+    monitor_realtime_z_jump_samples: int = bounded(min=1, max=10, default=2)
     monitor_mean_z: float = bounded(gt=0.0, max=1e6, default=4.0)
     monitor_mean_tau_s: float = bounded(gt=0.0, max=10.0, unit="s", default=0.02)
 

@@ -11,6 +11,7 @@ import time
 
 from ..chains import build_chain
 from ..engine import run
+from ..fault_tolerance import monitored
 from ..params import load_params
 from .components import warm_up
 
@@ -22,6 +23,7 @@ def main() -> int:
         chain = build_chain(name, params)
         warm_up(chain)
         run(params.plant, chain, seed=1)
+        monitored(chain, params)                # the sensor monitor's kernels (and its detection observer's)
     print(f"railmr: compiled kernels ready ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return 0
 

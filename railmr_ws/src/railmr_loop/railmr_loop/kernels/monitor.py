@@ -17,11 +17,11 @@ from numba import njit
 
 
 @njit(cache=True)
-def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_out, cfg, icfg):
+def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_out, jump_run, cfg, icfg):
     """``cfg`` = (z, z_jump, mean_z, alpha, beta, sigma_floor), ``icfg`` = (hits, flat_samples,
-    n_probation + n_recover). Returns True if the sample was routine (state updated)."""
+    n_probation + n_recover, z_jump_samples). Returns True if the sample was routine (state updated)."""
     z_th, z_jump, mean_z, alpha, beta, floor = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5]
-    n_hits_needed, flat_samples, n_hold_reset = icfg[0], icfg[1], icfg[2]
+    n_hits_needed, flat_samples, n_hold_reset, jump_needed = icfg[0], icfg[1], icfg[2], icfg[3]
     n = v.shape[0]
     zs = np.empty(n)
     r = np.empty(n)
@@ -49,7 +49,8 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
         c = 1 if hit else 0
         for j in range(1, hits.shape[1]):
             c += hits[i, j]
-        if c >= n_hits_needed or abs(new_mean[i]) > mean_z or z > z_jump:
+        jr = jump_run[i] + 1 if z > z_jump else 0
+        if c >= n_hits_needed or abs(new_mean[i]) > mean_z or jr >= jump_needed:
             return False
     # routine: commit
     for i in range(n):
@@ -61,6 +62,7 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
         for j in range(hits.shape[1] - 1):
             hits[i, j] = hits[i, j + 1]
         hits[i, hits.shape[1] - 1] = abs(zs[i]) > z_th
+        jump_run[i] = jump_run[i] + 1 if abs(zs[i]) > z_jump else 0
         clean[i] += 1
         if clean[i] > n_hold_reset:
             hold[i] = 1

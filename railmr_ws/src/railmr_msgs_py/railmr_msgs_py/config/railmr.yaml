@@ -245,6 +245,8 @@
       monitor_z: 8.0               # innovation beyond this many (online) sd ...
       monitor_hits: 3              # ... in this many of the last 5 samples: implausible
       monitor_z_jump: 12.0         # ... or beyond this in a single sample (a step the filter would absorb)
+      monitor_z_jump_samples: 1    # ... in this many consecutive samples
+      monitor_realtime_z_jump_samples: 2  # real time: two (one-sample spikes of late commands, docs/reliability.md)
       monitor_flat_samples: 5      # this many identical consecutive values: stuck or clipped (raise for a quantised DAQ)
       monitor_gap_samples: 10      # missing this many samples in a row: a gap (faulty); lock-step: also when the others run ahead
       monitor_realtime_gap_samples: 40  # real time: a sensor's sample is given up when the others are this far ahead
