@@ -100,6 +100,12 @@ def alive(pids) -> list[int]:
     return out
 
 
+def _default_sigint() -> None:
+    """The child takes SIGINT (a suite run from a non-interactive shell's background job inherits it ignored,
+    and an interrupt test would then see its sweep run to the end)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Procs:
     """Processes in their own sessions; at the end every group is killed and no descendant may survive."""
 
@@ -111,7 +117,8 @@ class Procs:
     def start(self, name: str, args: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
         with open(self.logdir / f"{name}.log", "w") as log:
             p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                                 env=dict(os.environ, PYTHONUNBUFFERED="1", **(env or {})), **kw)
+                                 env=dict(os.environ, PYTHONUNBUFFERED="1", **(env or {})),
+                                 preexec_fn=_default_sigint, **kw)
         self.procs.append(p)
         return p
 

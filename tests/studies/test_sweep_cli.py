@@ -70,10 +70,7 @@ def test_resume_after_an_interrupt(tmp_path):
     out = tmp_path / "out"
     logs = tmp_path / "logs"
     logs.mkdir()
-    # enough work that the interrupt lands mid-sweep (24 tasks of 5 s once ran in 8.3 s, cluster start included,
-    # and were all done before the interrupt took effect)
-    args = ["--controllers", "passive,hinf", "--speeds", "250,300", "--seeds", "12", "--seeds-per-task", "1",
-            "--duration", "20",
+    args = ["--controllers", "passive,hinf", "--speeds", "250,300", "--seeds", "6", "--seeds-per-task", "1", "--duration", "5",
             "--set", "simulation.warmup_s:=1", "--workers", "2", "--no-report", "--out", str(out)]
     procs = Procs(logs)
     try:
@@ -88,8 +85,8 @@ def test_resume_after_an_interrupt(tmp_path):
                  "the workers to exit")
         assert "rerun the same command to resume" in procs.log("first")
         before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in X.part_files(out)}
-        plan = mini_plan(controllers=("passive", "hinf"), speeds=(250.0, 300.0), seeds=tuple(range(1, 13)),
-                         seeds_per_task=1, duration=20.0)
+        plan = mini_plan(controllers=("passive", "hinf"), speeds=(250.0, 300.0), seeds=tuple(range(1, 7)),
+                         seeds_per_task=1, duration=5.0)
         assert 3 <= len(before) < len(plan.tasks), "the interrupt came too late to be mid-sweep"
         second = procs.start("second", [RAILMR, "sweep", *args])
         assert second.wait(timeout=300) == 0, procs.log("second")
