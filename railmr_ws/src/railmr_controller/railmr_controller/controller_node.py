@@ -131,6 +131,7 @@ class SystemControllerNode(GraphNode):
     def _put_monitored(self, ns: int, slot: int, value: float) -> None:
         for k, vals in self.collector.put(ns, slot, value):
             acc = np.array([np.nan if v is None else v for v in vals[:4]])
+            speed = None
             if self.speed_grid:
                 speed = self._speed_of(k, vals[4])              # (not come: the gap collector gave it up)
                 if math.isfinite(speed):                        # (NaN: no plausible speed, the schedule stays)
@@ -138,15 +139,17 @@ class SystemControllerNode(GraphNode):
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)
             self._step_monitored(k, acc)
-            self._note_speed_failsafe()
+            self._note_speed_failsafe(speed)
 
-    def _note_speed_failsafe(self) -> None:
-        """No plausible speed for longer than the hold: the damper controller commands the fail-safe current
-        (it judges the same speeds), so the controller's replica of the damper side is told the coils carry
-        it (its damper model, which the observers' force input comes from, follows the real current)."""
-        sig = self._speed_signal
+    def _note_speed_failsafe(self, speed: float | None) -> None:
+        """This sample has no plausible speed (NaN: lost for longer than the hold): the damper controller
+        commands the fail-safe current for it (it judges the same speeds, per sample), so the controller's
+        replica of the damper side is told the coils carry it (its damper model, which the observers' force
+        input comes from, follows the real current). Per sample, not from the speed signal's state: that
+        changes when a speed message arrives, which in lock-step may be many samples ahead (a
+        timing-dependent run: seen in a suite run)."""
         note = getattr(self.controller, "note_coil_current", None)
-        if sig is not None and sig.state == R.SPEED_LOST and note is not None:
+        if speed is not None and not math.isfinite(speed) and note is not None:
             note(np.full(2, float(self.reliability.failsafe_current_a)))
 
     def _step_monitored(self, ns: int, acc: np.ndarray) -> None:
@@ -215,8 +218,7 @@ class SystemControllerNode(GraphNode):
             self.pub.publish(self.writer.encode(ns, fa, self.controller.predicted_piston_velocity_m_s))
         else:
             self.pub.publish(self.writer.encode(ns, self.controller.step(acc)))
-        if speed is not None:
-            self._note_speed_failsafe()
+        self._note_speed_failsafe(speed)
         self.count("steps")
 
     def status(self) -> dict:
