@@ -4,8 +4,8 @@ the monitor (the default since it runs on the speed-scheduled `hinf`) and withou
 
     .venv/bin/python bench/monitor_cost.py [--seconds 60] [--repeats 1] [--json FILE]
 
-Per run: the plant's deadline-miss fraction, period error p99, the car-body RMS reduction against passive,
-and the system controller's monitor events (a fault-free run should have none).
+Per run: the plant's deadline-miss fraction, period error p99 and the car-body RMS reduction against passive
+(the monitor's events are not read: a run with `--record` and its bag's /diagnostics give them).
 """
 from __future__ import annotations
 

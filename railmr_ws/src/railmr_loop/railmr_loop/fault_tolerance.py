@@ -197,22 +197,24 @@ class MonitoredShapingController:
             self._det_x[:] = 0.0
 
     def _detection_predicted(self) -> np.ndarray:
-        """The detection observer's prediction of this period's accelerometers (its prior kept for its
-        update), with the replica's damper-model force over the last period, as the control observer's."""
-        f = self.inner.replica.st[K.FOBS:K.FOBS + 2].copy()
-        detection_predict(self._det_ob, self._det_x, f, self._det_xp, self._det_yp)
-        return self._det_yp.copy()
+        """The detection observer's prediction of this period's accelerometers (its own buffer, its prior kept
+        for its update), with the replica's damper-model force over the last period, as the control observer's."""
+        detection_predict(self._det_ob, self._det_x, self.inner.replica.st[K.FOBS:K.FOBS + 2], self._det_xp,
+                          self._det_yp)
+        return self._det_yp
 
-    def _gain(self, key: tuple) -> np.ndarray:
-        L = self._gains.get(key)
-        if L is None:                             # all four out: the model alone
-            L = self._gains[key] = np.zeros_like(self._L0)
+    @staticmethod
+    def _reduced(gains: dict, key: tuple, full: np.ndarray) -> np.ndarray:
+        """The gain without the sensors ``key`` from ``gains`` (all four out: zero, the model alone)."""
+        L = gains.get(key)
+        if L is None:
+            L = gains[key] = np.zeros_like(full)
         return L
 
     def _set_gain(self, key: tuple) -> None:
         if key != self._key:
             r = self.inner.replica
-            r.ob = (*r.ob[:4], self._gain(key) if key else self._L0, *r.ob[5:])
+            r.ob = (*r.ob[:4], self._reduced(self._gains, key, self._L0) if key else self._L0, *r.ob[5:])
             self._key = key
 
     def step_sample(self, values, t: float | None = None) -> np.ndarray:
@@ -238,11 +240,9 @@ class MonitoredShapingController:
         self._set_gain(key)
         acc = np.where(excluded, yp, v) if excluded.any() else v
         force = self.inner.step(acc)
-        if self.detection is not None:
-            L = self._det_gains.get(key)
-            if L is None:                         # all four out: the model alone
-                L = self._det_gains[key] = np.zeros_like(self._det_L0)
-            detection_update(L, self._det_xp, np.where(excluded, 0.0, v), self._det_yp, excluded, self._det_x)
+        if self.detection is not None:            # (the excluded sensors' values, NaN if missing, are not read)
+            detection_update(self._reduced(self._det_gains, key, self._det_L0), self._det_xp, v, self._det_yp,
+                             excluded, self._det_x)
         self.failsafe = self.monitor.failsafe
         self._fs_run = self._fs_run + 1 if self.failsafe and not self.monitor.hold_failsafe else 0
         if self.failsafe:
