@@ -5,3 +5,12 @@ the damper controller, the current-shaping system controller, the MR dampers, th
 run) and :mod:`.components` (the same behind the component interfaces, and :func:`~.components.kernelize`).
 Each kernel returns the floats of its reference (tests/loop/test_kernels.py).
 """
+from pathlib import Path as _Path
+
+import numba as _numba
+
+from .cache_guard import guard as _guard
+from .cache_guard import kernel_sources as _kernel_sources
+
+# numba checks a cached kernel against its own file only: drop the cache when any kernel source changed
+_guard(_Path(__file__).resolve().parent / "__pycache__", _kernel_sources(), extra=_numba.__version__)
