@@ -15,8 +15,9 @@ from railmr_damper.anfis_train import train_anfis
 from railmr_damper.identification import evaluate, identify, params_yaml
 from railmr_damper.reports import anfis_figures, estimator_report, loops
 from railmr_damper.rig_data import load_rig_data, synthetic_rig_tests, write_rig_folder
-from railmr_loop.anfis_loop import loop_training_data
+from railmr_loop.anfis_loop import envelope_trained_on, envelope_training_data, loop_training_data
 from railmr_loop.anfis_loop import trained_on as loop_trained_on
+from railmr_loop.components import controller_damper_model
 from railmr_loop.params import load_params
 
 
@@ -58,9 +59,11 @@ def register(subparsers) -> None:
     q.add_argument("--params", help="parameter file (default: the shipped railmr.yaml)")
     q.add_argument("--epochs", type=int, help="override anfis.epochs")
     q.add_argument("--seed", type=int, help="override anfis.seed")
-    q.add_argument("--excitation", choices=("paper", "loop"), default="paper",
+    q.add_argument("--excitation", choices=("paper", "loop", "envelope"), default="paper",
                    help="paper: the 0-3 Hz random data of section 3.2.1 (the default model); loop: piston "
-                        "velocity and current of vehicle runs on anfis.loop_seeds (errata A6, the hinf chain's model)")
+                        "velocity and current of observer-skyhook runs on anfis.loop_seeds (errata A6, "
+                        "hinf-unscheduled's model); envelope: the same of hinf-ideal-inverse runs on anfis.loop_seeds "
+                        "at every controller.schedule_speeds_kmh (errata A7, the scheduled hinf's model)")
     q.set_defaults(func=cmd_train_anfis)
 
     q = sub.add_parser("estimator", help="velocity-estimator error on a passive run")
@@ -141,6 +144,16 @@ def cmd_train_anfis(args) -> int:
         finally:
             vbar.close()
         trained_on = loop_trained_on(cfg.loop_seeds)
+    elif args.excitation == "envelope":
+        # the speed-scheduled hinf's own loop (exact inverse) at every grid speed (errata A7)
+        speeds = params.controller.schedule_speeds_kmh
+        vbar = _tqdm(total=len(cfg.loop_seeds) * len(speeds), desc="vehicle runs for the training data", unit="run")
+        try:
+            data = envelope_training_data(params, progress=lambda k, n: vbar.update(1))
+        finally:
+            vbar.close()
+        trained_on = envelope_trained_on(cfg.loop_seeds, speeds)
+        damper = controller_damper_model(params)          # the model whose forces the data hold
     else:
         data = make_training_data(damper, cfg)
         trained_on = "section 3.2.1 synthetic data"

@@ -36,8 +36,11 @@ from railmr_msgs_py.errors import RailmrUserError
 #: The model shipped with the package.
 DEFAULT_MODEL_FILE = Path(str(resources.files("railmr_damper") / "data" / "anfis_inverse.npz"))
 #: The model trained on the vehicle loop's excitation (errata A6; ``railmr damper train-anfis
-#: --excitation loop``), used by the ``hinf`` chain.
+#: --excitation loop``), used by the ``hinf-unscheduled`` chain.
 LOOP_MODEL_FILE = DEFAULT_MODEL_FILE.with_name("anfis_inverse_loop.npz")
+#: The model trained on the speed-scheduled ``hinf``'s own loop across its speed grid (errata A7;
+#: ``railmr damper train-anfis --excitation envelope``), used by ``hinf`` (``hinf-unscheduled`` keeps A6's).
+ENVELOPE_MODEL_FILE = DEFAULT_MODEL_FILE.with_name("anfis_inverse_envelope.npz")
 INPUT_NAMES = ("v_k", "v_k-1", "v_k-2", "F_k", "F_k-1")
 INPUT_UNITS = ("m/s", "m/s", "m/s", "N", "N")
 FORMAT_VERSION = 1

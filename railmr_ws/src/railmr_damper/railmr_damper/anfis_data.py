@@ -43,6 +43,10 @@ class AnfisParams:
     #: track seeds of the vehicle runs whose piston velocity and current make its data
     loop_model_file: str = ""
     loop_seeds: tuple[int, ...] = (101, 102)
+    #: the envelope-trained model of the speed-scheduled ``hinf`` (errata A7): file ("" = the shipped
+    #: anfis_inverse_envelope.npz); its data: the ``hinf-ideal-inverse`` loop on ``loop_seeds`` at every
+    #: grid speed of ``controller.schedule_speeds_kmh``
+    envelope_model_file: str = ""
 
 
 def anfis_params_from_mapping(params) -> AnfisParams:

@@ -10,6 +10,9 @@ changes only the excitation: the true piston velocity and the coil current of
 ``observer-skyhook`` runs with the exact inverse on ``anfis.loop_seeds`` (both dampers,
 concatenated), the force from the same Bouc-Wen model. First half trains, second half checks,
 as in the paper. The seeds are not among the evaluation seeds 1-20.
+
+The envelope-trained model (errata A7, the speed-scheduled ``hinf``'s): the same network and training on the
+``hinf-ideal-inverse`` loop at every grid speed (:func:`envelope_training_data`).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import numpy as np
 
 from railmr_damper.anfis_data import AnfisData, anfis_data_from_signals
 
+from .components import controller_damper_model
 from .engine import run
 from .observer_chains import build_observer_chain
 from .params import RailmrParams
@@ -47,3 +51,48 @@ def loop_training_data(params: RailmrParams, seeds: Sequence[int] | None = None,
     v, cur = np.concatenate(velocity), np.concatenate(current)
     dt = pp.simulation.control_period_s
     return anfis_data_from_signals(params.damper, dt, np.cumsum(v) * dt, v, cur)
+
+
+#: the chain whose loop makes the envelope-trained model's data (errata A7): the scheduled ``hinf`` itself with
+#: the exact inverse, so the data are the current law ANFIS has to reproduce
+ENVELOPE_CHAIN = "hinf-ideal-inverse"
+
+
+def envelope_trained_on(seeds: Sequence[int], speeds_kmh: Sequence[float]) -> str:
+    """The ``trained_on`` metadata of an envelope-trained model."""
+    return (f"envelope excitation (errata A7): piston velocity and coil current of {ENVELOPE_CHAIN} runs on track "
+            f"seeds {[int(s) for s in seeds]} at {[float(v) for v in speeds_kmh]} km/h, both dampers, force from "
+            f"the controller's damper model")
+
+
+def envelope_training_data(params: RailmrParams, seeds: Sequence[int] | None = None,
+                           speeds_kmh: Sequence[float] | None = None,
+                           progress: Callable[[int, int], None] | None = None) -> AnfisData:
+    """The data of the envelope-trained ANFIS of the speed-scheduled ``hinf`` (errata A7).
+
+    The A6 data are ``observer-skyhook`` runs at one speed with the Table 2 force; the scheduled ``hinf`` runs
+    at every speed of its grid, with another current law and the identified damper model on its controller side,
+    and the A6 model misses its wanted current by 0.12-0.14 A on average at 200 km/h (p99 0.9 A, measured
+    without the rate limit), which rolls the bogies. Here: :data:`ENVELOPE_CHAIN` (the same chain with the exact
+    inverse of the controller's damper model) on ``anfis.loop_seeds`` at each of ``speeds_kmh`` (default
+    ``controller.schedule_speeds_kmh``), the true piston velocity and the coil current of both dampers; the
+    force from the controller's damper model (``controller.semi_damper_model``: the one the damper side inverts).
+    Ordered seed by seed, so with two seeds the first trains and the second checks (as A6)."""
+    seeds = tuple(params.anfis.loop_seeds if seeds is None else seeds)
+    speeds = tuple(params.controller.schedule_speeds_kmh if speeds_kmh is None else speeds_kmh)
+    if not seeds or not speeds:
+        raise ValueError("envelope training data need at least one seed (anfis.loop_seeds) and one speed")
+    velocity, current = [], []
+    total, k = len(seeds) * len(speeds), 0
+    for seed in seeds:
+        for kmh in speeds:
+            p = params.with_overrides({"simulation.speed_kmh": float(kmh)})
+            r = run(p.plant, build_observer_chain(ENVELOPE_CHAIN, p), seed=int(seed))
+            velocity += list(r.piston_velocity_m_s.T)
+            current += list(r.current_a.T)
+            k += 1
+            if progress is not None:
+                progress(k, total)
+    v, cur = np.concatenate(velocity), np.concatenate(current)
+    dt = params.plant.simulation.control_period_s
+    return anfis_data_from_signals(controller_damper_model(params), dt, np.cumsum(v) * dt, v, cur)

@@ -10,7 +10,7 @@ from railmr_controller.baselines import SkyhookController, ZeroForceController
 from railmr_controller.io import load_design
 from railmr_controller.registry import spec
 from railmr_controller.semi_active import CurrentShapingController
-from railmr_damper.anfis import LOOP_MODEL_FILE, AnfisModel, load_anfis
+from railmr_damper.anfis import ENVELOPE_MODEL_FILE, LOOP_MODEL_FILE, AnfisModel, load_anfis
 from railmr_damper.bouc_wen import BoucWenParams, MRDamperPair, damper_params_from_file
 from railmr_damper.damper_controller import ConstantCurrentDamperController, make_damper_controller
 from railmr_damper.velocity_estimator import ObserverParams, PlantObserver, ScheduledObserver, observer_params
@@ -26,11 +26,21 @@ HINF_VARIANT = {"hinf": "paper", "hinf-shaped": "paper", "hinf-delay": "delay"}
 
 # ------------------------------------------------------------------ damper side
 
-def anfis_model(params: RailmrParams, loop_trained: bool = False) -> AnfisModel:
-    """The ANFIS inverse model of ``anfis.model_file`` (or, ``loop_trained``, ``anfis.loop_model_file``,
-    errata A6); an empty file name is the model shipped with railmr_damper."""
+#: which ANFIS model: the paper's (section 3.2.1 data), the loop-trained (errata A6), the envelope-trained (A7)
+ANFIS_MODELS = ("paper", "loop", "envelope")
+
+
+def anfis_model(params: RailmrParams, loop_trained: bool = False, which: str | None = None) -> AnfisModel:
+    """The ANFIS inverse model of ``anfis.model_file`` (``which="paper"``, the default), ``anfis.loop_model_file``
+    (``"loop"`` or ``loop_trained``, errata A6) or ``anfis.envelope_model_file`` (``"envelope"``, A7); an empty
+    file name is the model shipped with railmr_damper."""
+    which = which or ("loop" if loop_trained else "paper")
+    if which not in ANFIS_MODELS:
+        raise ValueError(f"ANFIS model must be one of {ANFIS_MODELS}, got {which!r}")
     a = params.anfis
-    return load_anfis((a.loop_model_file or LOOP_MODEL_FILE) if loop_trained else (a.model_file or None))
+    files = {"paper": a.model_file or None, "loop": a.loop_model_file or LOOP_MODEL_FILE,
+             "envelope": a.envelope_model_file or ENVELOPE_MODEL_FILE}
+    return load_anfis(files[which])
 
 
 def plant_observer(params: RailmrParams) -> PlantObserver:

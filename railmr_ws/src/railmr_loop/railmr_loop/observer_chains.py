@@ -7,7 +7,7 @@ together here; :mod:`.chains` registers them under their names.
 * ``hinf`` (the paper's structure with corrections, errata H13-H16, A6, and across the operating
   envelope, issue 14): the semi-active H∞ re-synthesis (``railmr control synth --variant semi-active``) on
   the observer's damper-point velocity predicted 50 ms ahead -> current shaping (a feasible current for
-  the H∞ force, S1) -> limiter (eq 38) -> loop-trained ANFIS -> current rate limit -> MR damper; speed-
+  the H∞ force, S1) -> limiter (eq 38) -> envelope-trained ANFIS (A7) -> current rate limit -> MR damper; speed-
   scheduled (the observer, one H∞ design per grid speed, the allocation's yaw weight and the rate limit,
   interpolated on ``controller.schedule_speeds_kmh``) and designed from what a user has (the identified
   damper model, an observer with accelerometer noise and bias states, the nominal vehicle);
@@ -81,7 +81,7 @@ def _scheduled_hinf(name: str, params: RailmrParams, inverse: str) -> tuple:
     cp, dt = params.controller, params.control_period_s
     sched = speed_schedule(params)
     design = dataclasses.replace(params, damper=controller_damper_model(params))   # the controller's model
-    model = anfis_model(design, loop_trained=True) if inverse == "anfis" else None
+    model = anfis_model(design, which="envelope") if inverse == "anfis" else None    # errata A7
     rates = cp.schedule_current_rate_a_per_s
     changes = {"velocity_source": "observer", "current_lowpass_hz": 0.0, "current_rate_a_per_s": rates[0]}
     sides = [damper_controller(design, inverse=inverse, model=model, observer=scheduled_observer(design),
@@ -101,8 +101,9 @@ def build_observer_chain(name: str, params: RailmrParams, *, inverse: str | None
     """The chain ``name`` (one of :data:`NAMES`).
 
     ``inverse`` overrides the damper side's inverse model (``anfis`` / ``exact``; default: ANFIS,
-    exact for ``hinf-ideal-inverse``). The ``hinf`` chains use the loop-trained ANFIS model
-    (``anfis.loop_model_file``, errata A6). ``kernels``: run the chains of :data:`KERNEL_NAMES` on
+    exact for ``hinf-ideal-inverse``). The speed-scheduled ``hinf`` uses the envelope-trained ANFIS model
+    (``anfis.envelope_model_file``, errata A7), ``hinf-unscheduled`` the loop-trained one (``anfis.loop_model_file``,
+    errata A6). ``kernels``: run the chains of :data:`KERNEL_NAMES` on
     the compiled kernels (``railmr_loop.kernels``: the same numbers, ~100x faster); ``False``: the
     readable reference components."""
     if name not in NAMES:

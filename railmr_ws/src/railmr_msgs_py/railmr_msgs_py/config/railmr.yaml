@@ -141,6 +141,10 @@
       # piston velocity and coil current of observer-skyhook runs (exact inverse) on these track seeds
       loop_model_file: ""          # "" = railmr_damper/data/anfis_inverse_loop.npz
       loop_seeds: [101, 102]       # not among the evaluation seeds 1-20
+      # envelope-trained model (errata A7, used by the speed-scheduled hinf): same network and training, data =
+      # the hinf-ideal-inverse loop on loop_seeds at every controller.schedule_speeds_kmh, force from the
+      # controller's damper model (controller.semi_damper_model)
+      envelope_model_file: ""      # "" = railmr_damper/data/anfis_inverse_envelope.npz
 
     controller:                    # system controllers, section 4.2 (eqs 30-37); docs/controller.md
       default: hinf                # passive | hinf | hinf-ideal-inverse | hinf-printed | active-hinf | skyhook | ... (railmr sim --help)
@@ -211,7 +215,7 @@
       schedule_yaw_velocity_gain: [45.0, 45.0, 45.0, 45.0]
       schedule_lateral_velocity_gain: [40.0, 40.0, 40.0, 40.0]
       schedule_yaw_priority: [1.0, 1.0, 1.0, 1.0]
-      schedule_current_rate_a_per_s: [6.0, 12.0, 15.0, 15.0]   # tuned on seeds 21-24: 200 km/h 6 A/s keeps the rear-bogie roll within 5 % (15: -24 %), 250: 12
+      schedule_current_rate_a_per_s: [8.0, 20.0, 15.0, 15.0]   # tuned on seeds 21-24 with the envelope ANFIS (A7): 200 km/h 8 A/s keeps the rear-bogie roll within 5 % (15: -12 %), 250: 20
       semi_damper_model: identified   # the controller's damper model: identified (railmr damper identify) | table (the plant's Table 2)
       semi_damper_model_file: ""      # "" = railmr_damper/data/damper_identified.yaml (rig data of Table 2, 2 % noise)
       semi_observer_noise_m_s2: 0.08  # the hinf observer's accelerometer white noise (m/s^2 RMS)
