@@ -146,6 +146,25 @@ def test_gap_collector_hands_out_every_stamp_in_order():
     assert c.put(11, 2, "v11") == [(11, ["a", "b", "v11"])]
 
 
+@pytest.mark.parametrize("hold", [False, True])
+def test_gap_collector_waits_for_a_silent_stream_once_in_real_time(hold):
+    """A stream silent for many samples: without ``hold_given_up`` (lock-step) every stamp of the outage waits the
+    gap; with it (real time) only the first does, and the stream is waited for again once it delivers (even late)."""
+    c = GapCollector(2, gap_ns=3, hold_given_up=hold)
+    assert c.put(1, 0, "a1") == [] and c.put(1, 1, "b1") == [(1, ["a1", "b1"])]
+    got = [c.put(k, 0, f"a{k}") for k in range(2, 10)]             # stream 1 silent from stamp 2 on
+    assert got[:3] == [[], [], []]                                  # stamps 2-4 wait (the gap)
+    if hold:
+        assert got[3] == [(k, [f"a{k}", None]) for k in (2, 3, 4, 5)]   # 2 given up: 3-5 no longer wait
+        assert got[4:] == [[(k, [f"a{k}", None])] for k in (6, 7, 8, 9)]   # then each at once, as it comes
+        assert c.put(9, 1, "b9") == [] and c.late == 1             # back, its first sample late: dropped...
+    else:
+        assert got[3:] == [[(k - 3, [f"a{k - 3}", None])] for k in (5, 6, 7, 8, 9)]   # each waits the gap
+        assert c.put(9, 1, "b9") == [(7, ["a7", None]), (8, ["a8", None]), (9, ["a9", "b9"])]
+    assert c.put(10, 0, "a10") == []                                # ...but the next stamps wait for it again
+    assert c.put(10, 1, "b10") == [(10, ["a10", "b10"])]
+
+
 # ------------------------------------------------------------------ each fault: detection, reaction, recovery
 
 def test_no_fault_run_identical_to_the_engine(setup):

@@ -82,7 +82,10 @@ class SystemControllerNode(GraphNode):
             # (its speed does not pace the gaps; in real time a speed speed_gap_samples overdue is given up
             # at once, as by the plain speed collector: judged missing, held, then fail-safe)
             release = None if self.lockstep or not self.speed_grid else rel.speed_gap_samples * dt_ns
-            self.collector = GapCollector(5 if self.speed_grid else 4, gap, pacing=4, release_ns=release)
+            # (in real time a sensor given up for the gap is not waited for again until it delivers: only the first
+            # monitor_realtime_gap_samples of its outage are late)
+            self.collector = GapCollector(5 if self.speed_grid else 4, gap, pacing=4, release_ns=release,
+                                          hold_given_up=not self.lockstep)
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)

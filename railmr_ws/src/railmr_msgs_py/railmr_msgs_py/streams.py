@@ -102,18 +102,28 @@ class GapCollector:
     accelerometers in lock-step; counted, it gave up accelerometer samples that were only late (seen in
     lock-step, timing-dependent). ``release_ns`` (real time, issue 16: like :class:`StampCollector`'s optional
     slot): a stream after the pacing ones whose newest stamp is older than ``k - release_ns`` (or that never
-    delivered) is given up for ``k`` at once, without waiting for the gap."""
+    delivered) is given up for ``k`` at once, without waiting for the gap.
 
-    def __init__(self, n: int, gap_ns: int, pacing: int | None = None, release_ns: int | None = None):
+    ``hold_given_up`` (real time, issue 16): once a stream's stamp has been given up for the gap, the later stamps
+    do not wait for that stream until it delivers again (a silent sensor delays only the first ``gap_ns`` of its
+    outage, not every sample of it: without this, each sample of a 200 ms gap waited the full 40 ms and the loop's
+    commands were late for the whole gap). Lock-step keeps waiting (the hand-out then does not depend on the order
+    in which DDS delivers the first samples after an outage)."""
+
+    def __init__(self, n: int, gap_ns: int, pacing: int | None = None, release_ns: int | None = None,
+                 hold_given_up: bool = False):
         self.n, self.gap_ns = n, int(gap_ns)
         self.pacing = n if pacing is None else int(pacing)
         self.release_ns = None if release_ns is None else int(release_ns)
+        self.hold_given_up = bool(hold_given_up)
         self.pending: dict[int, list] = {}
         self.last: list[int | None] = [None] * n
+        self.given_up = [False] * n         # hold_given_up: a pacing stream given up for the gap, silent since
         self.done_ns: int | None = None
         self.late = 0                       # a delivery for a stamp already handed out
 
     def put(self, ns: int, slot: int, value) -> list:
+        self.given_up[slot] = False         # it delivers (even late): the next stamps wait for it again
         if self.done_ns is not None and ns <= self.done_ns:
             self.late += 1
             return []
@@ -132,6 +142,10 @@ class GapCollector:
             vals = self.pending[k]
             if newest - k < self.gap_ns and any(self._waits(j, k) for j, v in enumerate(vals) if v is None):
                 break
+            if self.hold_given_up:
+                for j, v in enumerate(vals[:self.pacing]):
+                    if v is None and self._waits(j, k):
+                        self.given_up[j] = True     # given up for the gap: silent until it delivers
             del self.pending[k]
             self.done_ns = k
             out.append((k, vals))
@@ -142,6 +156,8 @@ class GapCollector:
         last = self.last[j]
         if last is not None and last > k:
             return False                    # it delivered a newer stamp: in order, so it skipped k
+        if self.given_up[j]:
+            return False                    # silent since it was given up for the gap (hold_given_up)
         if j >= self.pacing and self.release_ns is not None:
             return last is not None and last >= k - self.release_ns
         return True
