@@ -168,3 +168,24 @@ def test_bad_params_fail_before_anything_runs(ros_env, params_file, tmp_path, ca
     assert expect in p.stderr, p.stderr
     assert "started" not in p.stderr                 # no node was started
     assert p.stderr.startswith("railmr launch: error:") and "Traceback" not in p.stderr, p.stderr
+
+
+def test_stalls_run_above_the_nodes_realtime_priority():
+    """The launcher's stall (SIGSTOP ... SIGCONT) runs at SCHED_FIFO above the nodes' priority and restores its
+    scheduling after; priority 0 (lock-step, or no SCHED_FIFO) changes nothing."""
+    import os
+
+    from railmr_bringup.launcher import _fifo_above
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    with _fifo_above(0):
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, before[0], os.sched_param(before[1]))
+        allowed = True
+    except (PermissionError, OSError):
+        allowed = False
+    with _fifo_above(50):
+        inside = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    assert inside == ((os.SCHED_FIFO, 51) if allowed else before)

@@ -31,6 +31,7 @@ The node processes are the entry points of :mod:`railmr_bringup.nodes`.
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import shutil
@@ -63,6 +64,29 @@ EXTRA_NODES = {
     T.LIVE: "railmr_live",             # Foxglove live view: `--live` -> -p live.host:=H -p live.port:=P
 }
 COMPOSED_SCRIPT = "railmr_graph_composed"
+
+
+@contextlib.contextmanager
+def _fifo_above(priority: int):
+    """The calling thread at SCHED_FIFO ``priority + 1`` inside the block (nothing if ``priority`` is 0 or this
+    user may not), its scheduling before restored after."""
+    if priority <= 0:
+        yield
+        return
+    try:
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        top = os.sched_get_priority_max(os.SCHED_FIFO)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(int(priority) + 1, top)))
+    except (PermissionError, OSError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        try:
+            os.sched_setscheduler(0, before[0], before[1])
+        except (PermissionError, OSError):
+            pass
 
 
 @dataclass
@@ -306,17 +330,22 @@ class Launcher:
                 signal.signal(s, h)
 
     def _stall(self, fault, connected_at: float) -> None:
-        """A wall-clock stall of a node (issue 16): SIGSTOP, ``duration_s``, SIGCONT (the launcher waits)."""
+        """A wall-clock stall of a node (issue 16): SIGSTOP, ``duration_s``, SIGCONT (the launcher waits).
+
+        In real time with SCHED_FIFO nodes the launcher's thread runs the stall at a priority above theirs: at
+        normal priority the busy SCHED_FIFO graph delayed its wake-up, and a stall asked for 100 / 200 / 50 ms
+        lasted 152 / 391 / 99 ms (every node its own process, 2 cores, measured)."""
         proc = self.procs.get(fault.target)
         if proc is None or proc.poll() is not None:
             return
-        start = time.monotonic()
-        os.kill(proc.pid, signal.SIGSTOP)
-        try:
-            time.sleep(fault.duration_s)
-        finally:
-            os.kill(proc.pid, signal.SIGCONT)
-        stopped = time.monotonic() - start
+        with _fifo_above(self.cfg.realtime_priority):
+            start = time.monotonic()
+            os.kill(proc.pid, signal.SIGSTOP)
+            try:
+                time.sleep(fault.duration_s)
+            finally:
+                os.kill(proc.pid, signal.SIGCONT)
+            stopped = time.monotonic() - start
         self.stalls_done.append((fault.target, start - connected_at, stopped))
         _log(f"fault script: stalled '{fault.target}' (pid {proc.pid}) for {stopped * 1e3:.0f} ms "
              f"at {start - connected_at:.2f} s after the graph connected")
