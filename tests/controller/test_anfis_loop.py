@@ -91,9 +91,11 @@ def test_shipped_envelope_model_inverts_the_scheduled_loop_better_than_the_a6_mo
 
 def test_shipped_envelope_model_says_what_it_was_trained_on(params):
     from railmr_damper.anfis import ENVELOPE_MODEL_FILE, load_anfis
-    from railmr_loop.anfis_loop import envelope_trained_on
+    from railmr_loop.anfis_loop import envelope_trained_on, envelope_training_rates
     meta = load_anfis(ENVELOPE_MODEL_FILE).metadata
-    assert meta["trained_on"] == envelope_trained_on(params.anfis.loop_seeds, params.controller.schedule_speeds_kmh)
+    assert meta["trained_on"] == envelope_trained_on(params.anfis.loop_seeds, params.controller.schedule_speeds_kmh,
+                                                     envelope_training_rates(params))
+    assert "[6.0, 12.0, 15.0, 15.0] A/s" in meta["trained_on"]     # the rates it was made with (see the constant)
     assert meta["n_train_rows"] == 79998          # two dampers x 10 s x four speeds of the first seed, and 2 rows
 
 
@@ -111,7 +113,7 @@ def test_train_anfis_command_with_the_envelope_excitation(tmp_path, params):
     import sys
 
     from railmr_damper.anfis import ENVELOPE_MODEL_FILE, load_anfis
-    from railmr_loop.anfis_loop import envelope_trained_on
+    from railmr_loop.anfis_loop import envelope_trained_on, envelope_training_rates
     out, js = tmp_path / "env.npz", tmp_path / "env.json"
     r = subprocess.run([sys.executable, "-m", "railmr_bringup.cli", "damper", "train-anfis", "--excitation", "envelope",
                         "--epochs", "2", "--out", str(out), "--json", str(js)], capture_output=True, text=True,
@@ -120,7 +122,8 @@ def test_train_anfis_command_with_the_envelope_excitation(tmp_path, params):
     new, shipped = load_anfis(out), load_anfis(ENVELOPE_MODEL_FILE)
     assert new.consequents.shape == shipped.consequents.shape
     assert new.metadata["trained_on"] == envelope_trained_on(params.anfis.loop_seeds,
-                                                            params.controller.schedule_speeds_kmh)
+                                                            params.controller.schedule_speeds_kmh,
+                                                            envelope_training_rates(params))
     assert new.metadata["n_train_rows"] == shipped.metadata["n_train_rows"]
     m = json.loads(js.read_text())
     assert m["epochs"] == 2 and 0.0 < m["check_current_rmse_a"] < 0.5

@@ -171,18 +171,21 @@ def test_bad_params_fail_before_anything_runs(ros_env, params_file, tmp_path, ca
 
 
 def test_stalls_run_above_the_nodes_realtime_priority():
-    """The launcher's stall (SIGSTOP ... SIGCONT) runs at SCHED_FIFO above the nodes' priority and restores its
-    scheduling after; priority 0 (lock-step, or no SCHED_FIFO) changes nothing."""
+    """The launcher's stall (SIGSTOP ... SIGCONT) runs at SCHED_FIFO above the nodes' priority where this user may
+    (root, or RLIMIT_RTPRIO above it) and restores its scheduling after; priority 0 (lock-step, or no SCHED_FIFO)
+    changes nothing."""
     import os
+    import resource
 
     from railmr_bringup.launcher import _fifo_above
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     with _fifo_above(0):
         assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
+    try:                                      # may this process take SCHED_FIFO 51 at all (a container may not)?
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(51))
         os.sched_setscheduler(0, before[0], os.sched_param(before[1]))
-        allowed = True
+        allowed = os.geteuid() == 0 or limit == resource.RLIM_INFINITY or limit >= 51
     except (PermissionError, OSError):
         allowed = False
     with _fifo_above(50):

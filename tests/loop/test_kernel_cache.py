@@ -7,6 +7,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 from railmr_loop.kernels import cache_guard
 from railmr_loop.kernels.cache_guard import STAMP_NAME, guard, kernel_sources, sources_digest
 
@@ -37,12 +39,20 @@ def test_guard_removes_cache_compiled_from_other_sources_only(tmp_path):
     assert not list(cache.glob(f"{STAMP_NAME}.*"))                  # no temporary stamp left
 
 
-def test_guard_never_raises_on_an_unwritable_cache_dir(tmp_path):
+def test_guard_warns_and_never_raises_on_an_unwritable_cache_dir(tmp_path):
     src = tmp_path / "a.py"
     src.write_text("A = 1\n")
     blocker = tmp_path / "file"
     blocker.write_text("")
-    assert guard(blocker / "__pycache__", [src]) is True             # cannot be created: no error
+    with pytest.warns(UserWarning, match="cannot check numba's cache"):
+        assert guard(blocker / "__pycache__", [src]) is False        # cannot be created: a warning, no error
+
+
+def test_the_package_guards_the_directory_numba_caches_the_kernels_in():
+    from railmr_loop.kernels import bouc_wen, observer_batch
+    path = Path(bouc_wen.force_mm._cache._cache_path)
+    assert Path(observer_batch.run._cache._cache_path) == path       # one directory for every kernel module
+    assert (path / STAMP_NAME).read_text() == sources_digest(kernel_sources(), __import__("numba").__version__)
 
 
 def test_kernel_sources_cover_the_package_and_its_compiled_constants():

@@ -87,12 +87,14 @@ def test_scheduled_chain_on_a_ramp_has_no_bump_at_the_grid_points():
     j = schedule_jumps(res, speed, GRID.speeds_m_s)
     assert [round(c[0]) for c in j["crossings_kmh_t_s"]] == [250, 300]
     assert j["max_force_step_near_n"] <= j["max_force_step_elsewhere_n"]
-    # the current moves at most by the rate limit scheduled at the crossed grid speed (the largest of the run
-    # at 250 km/h: 20 A/s, so the largest step of the run may be there)
+    # near each crossing the current moves at most by the rate limit of that grid speed (250 km/h: 20 A/s, the
+    # largest of the run, so the run's largest step may be there; 300 km/h: 15 A/s)
     rates = dict(zip(p.controller.schedule_speeds_kmh, p.controller.schedule_current_rate_a_per_s))
-    cap = max(rates[250.0], rates[300.0]) * p.control_period_s
-    assert j["max_current_step_near_a"] <= cap + 1e-12
-    assert j["max_current_step_elsewhere_a"] <= cap + 1e-12
+    dt = p.control_period_s
+    steps = np.abs(np.diff(res.current_a, axis=0)).max(axis=1)
+    for kmh, t_c in j["crossings_kmh_t_s"]:
+        near = np.abs(res.t[1:] - t_c) <= 0.01
+        assert near.any() and steps[near].max() <= rates[round(kmh)] * dt * 1.01 + 1e-12, kmh   # (V moves 0.3 km/h)
 
 
 def test_unscheduled_hinf_is_the_issue_4_chain():

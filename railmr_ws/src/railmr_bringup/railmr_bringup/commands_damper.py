@@ -15,7 +15,12 @@ from railmr_damper.anfis_train import train_anfis
 from railmr_damper.identification import evaluate, identify, params_yaml
 from railmr_damper.reports import anfis_figures, estimator_report, loops
 from railmr_damper.rig_data import load_rig_data, synthetic_rig_tests, write_rig_folder
-from railmr_loop.anfis_loop import envelope_trained_on, envelope_training_data, loop_training_data
+from railmr_loop.anfis_loop import (
+    envelope_trained_on,
+    envelope_training_data,
+    envelope_training_rates,
+    loop_training_data,
+)
 from railmr_loop.anfis_loop import trained_on as loop_trained_on
 from railmr_loop.components import controller_damper_model
 from railmr_loop.params import load_params
@@ -152,7 +157,7 @@ def cmd_train_anfis(args) -> int:
             data = envelope_training_data(params, progress=lambda k, n: vbar.update(1))
         finally:
             vbar.close()
-        trained_on = envelope_trained_on(cfg.loop_seeds, speeds)
+        trained_on = envelope_trained_on(cfg.loop_seeds, speeds, envelope_training_rates(params))
         damper = controller_damper_model(params)          # the model whose forces the data hold
     else:
         data = make_training_data(damper, cfg)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import resource
 import shutil
 import signal
 import subprocess
@@ -68,16 +69,23 @@ COMPOSED_SCRIPT = "railmr_graph_composed"
 
 @contextlib.contextmanager
 def _fifo_above(priority: int):
-    """The calling thread at SCHED_FIFO ``priority + 1`` inside the block (nothing if ``priority`` is 0 or this
-    user may not), its scheduling before restored after."""
+    """The calling thread at SCHED_FIFO above ``priority`` inside the block (``priority + 1``, capped by the
+    system's maximum and this user's ``RLIMIT_RTPRIO``), its scheduling restored after; nothing if ``priority`` is 0.
+    Where it cannot get above ``priority`` it says so (once per block) and runs the block as it is."""
     if priority <= 0:
         yield
         return
+    want = min(int(priority) + 1, os.sched_get_priority_max(os.SCHED_FIFO))
+    limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
+    if os.geteuid() != 0 and limit != resource.RLIM_INFINITY:
+        want = min(want, int(limit))
     try:
         before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        top = os.sched_get_priority_max(os.SCHED_FIFO)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(int(priority) + 1, top)))
-    except (PermissionError, OSError):
+        if want <= priority:
+            raise PermissionError(f"SCHED_FIFO {want} is not above the nodes' {priority}")
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(want))
+    except (PermissionError, OSError) as exc:
+        _log(f"fault script: stalling at normal priority ({exc}): the stall may last longer than asked")
         yield
         return
     try:
@@ -338,7 +346,7 @@ class Launcher:
         proc = self.procs.get(fault.target)
         if proc is None or proc.poll() is not None:
             return
-        with _fifo_above(self.cfg.realtime_priority):
+        with _fifo_above(self.cfg.realtime_priority if self.cfg.mode == "realtime" else 0):
             start = time.monotonic()
             os.kill(proc.pid, signal.SIGSTOP)
             try:

@@ -56,13 +56,25 @@ def loop_training_data(params: RailmrParams, seeds: Sequence[int] | None = None,
 #: the chain whose loop makes the envelope-trained model's data (errata A7): the scheduled ``hinf`` itself with
 #: the exact inverse, so the data are the current law ANFIS has to reproduce
 ENVELOPE_CHAIN = "hinf-ideal-inverse"
+#: the damper-side current rate limits of the training runs (A/s per grid speed): the H18 schedule before A7, with
+#: which the shipped model was made (the shipped rates, 8 / 20 / 15 / 15, were then tuned with that model), so that
+#: ``railmr damper train-anfis --excitation envelope`` makes the shipped model again; a grid of another length trains
+#: with its own ``controller.schedule_current_rate_a_per_s``
+ENVELOPE_TRAINING_RATES_A_PER_S = (6.0, 12.0, 15.0, 15.0)
 
 
-def envelope_trained_on(seeds: Sequence[int], speeds_kmh: Sequence[float]) -> str:
+def envelope_training_rates(params: RailmrParams) -> tuple[float, ...]:
+    """The current rate limits of the envelope training runs (:data:`ENVELOPE_TRAINING_RATES_A_PER_S` on a
+    four-speed grid, else the grid's own)."""
+    own = tuple(float(r) for r in params.controller.schedule_current_rate_a_per_s)
+    return ENVELOPE_TRAINING_RATES_A_PER_S if len(own) == len(ENVELOPE_TRAINING_RATES_A_PER_S) else own
+
+
+def envelope_trained_on(seeds: Sequence[int], speeds_kmh: Sequence[float], rates_a_per_s: Sequence[float]) -> str:
     """The ``trained_on`` metadata of an envelope-trained model."""
     return (f"envelope excitation (errata A7): piston velocity and coil current of {ENVELOPE_CHAIN} runs on track "
-            f"seeds {[int(s) for s in seeds]} at {[float(v) for v in speeds_kmh]} km/h, both dampers, force from "
-            f"the controller's damper model")
+            f"seeds {[int(s) for s in seeds]} at {[float(v) for v in speeds_kmh]} km/h (current rate limits "
+            f"{[float(r) for r in rates_a_per_s]} A/s), both dampers, force from the controller's damper model")
 
 
 def envelope_training_data(params: RailmrParams, seeds: Sequence[int] | None = None,
@@ -74,8 +86,9 @@ def envelope_training_data(params: RailmrParams, seeds: Sequence[int] | None = N
     at every speed of its grid, with another current law and the identified damper model on its controller side,
     and the A6 model misses its wanted current by 0.12-0.14 A on average at 200 km/h (p99 0.9 A, measured
     without the rate limit), which rolls the bogies. Here: :data:`ENVELOPE_CHAIN` (the same chain with the exact
-    inverse of the controller's damper model) on ``anfis.loop_seeds`` at each of ``speeds_kmh`` (default
-    ``controller.schedule_speeds_kmh``), the true piston velocity and the coil current of both dampers; the
+    inverse of the controller's damper model, the rate limits of :func:`envelope_training_rates`) on
+    ``anfis.loop_seeds`` at each of ``speeds_kmh`` (default ``controller.schedule_speeds_kmh``), the true piston
+    velocity and the coil current of both dampers; the
     force from the controller's damper model (``controller.semi_damper_model``: the one the damper side inverts).
     Ordered seed by seed, so with two seeds the first trains and the second checks (as A6)."""
     seeds = tuple(params.anfis.loop_seeds if seeds is None else seeds)
@@ -84,9 +97,11 @@ def envelope_training_data(params: RailmrParams, seeds: Sequence[int] | None = N
         raise ValueError("envelope training data need at least one seed (anfis.loop_seeds) and one speed")
     velocity, current = [], []
     total, k = len(seeds) * len(speeds), 0
+    rates = list(envelope_training_rates(params))
     for seed in seeds:
         for kmh in speeds:
-            p = params.with_overrides({"simulation.speed_kmh": float(kmh)})
+            p = params.with_overrides({"simulation.speed_kmh": float(kmh),
+                                       "controller.schedule_current_rate_a_per_s": rates})
             r = run(p.plant, build_observer_chain(ENVELOPE_CHAIN, p), seed=int(seed))
             velocity += list(r.piston_velocity_m_s.T)
             current += list(r.current_a.T)

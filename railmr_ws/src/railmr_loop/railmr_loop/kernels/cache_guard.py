@@ -10,13 +10,16 @@ was removed; numba issue #6845). Compile-time constants imported from the refere
 :func:`guard` hashes every source the compiled code depends on and removes the cache files in the kernels'
 ``__pycache__`` when the hash differs from the one recorded there, so the next call compiles afresh (a ``git
 pull``, an edit, an upgrade of numba). Processes racing here at most compile twice: a removed cache file is a
-cache miss for numba, never an error.
+cache miss for numba, never an error. Left open: a process still running the old code (a long sweep started
+before the pull) can write old-code cache files after a new process stamped the directory; restart such
+processes after an update.
 """
 from __future__ import annotations
 
 import hashlib
 import importlib.util
 import os
+import warnings
 from pathlib import Path
 
 #: the file in ``__pycache__`` recording the hash of the sources its cache files were compiled from
@@ -35,8 +38,10 @@ def sources_digest(sources, extra: str = "") -> str:
 
 def guard(cache_dir, sources, extra: str = "") -> bool:
     """Remove numba's cache files (``*.nbi``, ``*.nbc``) in ``cache_dir`` unless they were compiled from these
-    ``sources`` (and ``extra``, e.g. numba's version); record the sources' hash. Returns True if it removed
-    the cache (or found none recorded). Never raises on a read-only or missing directory."""
+    ``sources`` (and ``extra``, e.g. numba's version); record the sources' hash. Returns True if the cache there
+    is now empty of other sources' code (removed, or none there), False if it was current or could not be
+    cleared (a directory this process may not write: numba cannot write its cache there either, and reads only
+    what is already there, so the caller gets a warning). Never raises."""
     cache_dir = Path(cache_dir)
     digest = sources_digest(sources, extra)
     stamp = cache_dir / STAMP_NAME
@@ -52,8 +57,10 @@ def guard(cache_dir, sources, extra: str = "") -> bool:
         tmp = cache_dir / f"{STAMP_NAME}.{os.getpid()}"
         tmp.write_text(digest)
         os.replace(tmp, stamp)
-    except OSError:
-        pass        # not writable: numba then caches elsewhere (its user-wide directory) or not at all
+    except OSError as exc:
+        warnings.warn(f"railmr kernels: cannot check numba's cache in {cache_dir} ({exc}); if the kernel sources "
+                      f"changed since it was written, remove its *.nbi / *.nbc files", stacklevel=2)
+        return False
     return True
 
 
