@@ -314,9 +314,6 @@ class SensorMonitor:
         if not faulty_before.any():
             worst = max(cand, key=lambda i: z[i])      # the culprit; its error shows in the others too
             self._flag(worst, f"implausible: innovation {r[worst]:+.3g} m/s^2 = {z[worst]:.0f} sd")
-            self.hits[:] = False
-            self.jump_run[:] = 0
-            self.mean[:] = 0.0
             problem[worst] = True
         else:
             for i in cand:
@@ -325,9 +322,9 @@ class SensorMonitor:
                 elif faulty_before.sum() < s.failsafe_count:
                     self._flag(i, f"implausible: innovation {r[i]:+.3g} m/s^2 = {z[i]:.0f} sd")
                     problem[i] = True
-            self.hits[:] = False
-            self.jump_run[:] = 0
-            self.mean[:] = 0.0
+        self.hits[:] = False                        # the evidence is spent on this verdict
+        self.jump_run[:] = 0
+        self.mean[:] = 0.0
 
     # ------------------------------------------------------------------ reporting
     def level(self) -> int:

@@ -40,17 +40,23 @@ def loop_training_data(params: RailmrParams, seeds: Sequence[int] | None = None,
     seeds = tuple(params.anfis.loop_seeds if seeds is None else seeds)
     if not seeds:
         raise ValueError("anfis.loop_seeds is empty")
-    pp = params.plant
+    return _data_from_runs(params.damper, [(params, "observer-skyhook", s) for s in seeds], progress)
+
+
+def _data_from_runs(damper, runs, progress: Callable[[int, int], None] | None) -> AnfisData:
+    """ANFIS data from vehicle runs ``[(params, chain name, seed), ...]`` of observer chains with the exact inverse:
+    the true piston velocity and coil current of both dampers of each run, one after the other in the order given,
+    the force from ``damper``'s model."""
     velocity, current = [], []
-    for k, seed in enumerate(seeds):
-        r = run(pp, build_observer_chain("observer-skyhook", params, inverse="exact"), seed=int(seed))
+    for k, (p, name, seed) in enumerate(runs):
+        r = run(p.plant, build_observer_chain(name, p, inverse="exact"), seed=int(seed))
         velocity += list(r.piston_velocity_m_s.T)        # both dampers, one after the other
         current += list(r.current_a.T)
         if progress is not None:
-            progress(k + 1, len(seeds))
+            progress(k + 1, len(runs))
     v, cur = np.concatenate(velocity), np.concatenate(current)
-    dt = pp.simulation.control_period_s
-    return anfis_data_from_signals(params.damper, dt, np.cumsum(v) * dt, v, cur)
+    dt = runs[0][0].plant.simulation.control_period_s
+    return anfis_data_from_signals(damper, dt, np.cumsum(v) * dt, v, cur)
 
 
 #: the chain whose loop makes the envelope-trained model's data (errata A7): the scheduled ``hinf`` itself with
@@ -95,19 +101,8 @@ def envelope_training_data(params: RailmrParams, seeds: Sequence[int] | None = N
     speeds = tuple(params.controller.schedule_speeds_kmh if speeds_kmh is None else speeds_kmh)
     if not seeds or not speeds:
         raise ValueError("envelope training data need at least one seed (anfis.loop_seeds) and one speed")
-    velocity, current = [], []
-    total, k = len(seeds) * len(speeds), 0
     rates = list(envelope_training_rates(params))
-    for seed in seeds:
-        for kmh in speeds:
-            p = params.with_overrides({"simulation.speed_kmh": float(kmh),
-                                       "controller.schedule_current_rate_a_per_s": rates})
-            r = run(p.plant, build_observer_chain(ENVELOPE_CHAIN, p), seed=int(seed))
-            velocity += list(r.piston_velocity_m_s.T)
-            current += list(r.current_a.T)
-            k += 1
-            if progress is not None:
-                progress(k, total)
-    v, cur = np.concatenate(velocity), np.concatenate(current)
-    dt = params.plant.simulation.control_period_s
-    return anfis_data_from_signals(controller_damper_model(params), dt, np.cumsum(v) * dt, v, cur)
+    grid = [params.with_overrides({"simulation.speed_kmh": float(kmh),
+                                   "controller.schedule_current_rate_a_per_s": rates}) for kmh in speeds]
+    return _data_from_runs(controller_damper_model(params), [(p, ENVELOPE_CHAIN, s) for s in seeds for p in grid],
+                           progress)

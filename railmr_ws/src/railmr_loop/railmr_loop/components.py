@@ -30,11 +30,10 @@ HINF_VARIANT = {"hinf": "paper", "hinf-shaped": "paper", "hinf-delay": "delay"}
 ANFIS_MODELS = ("paper", "loop", "envelope")
 
 
-def anfis_model(params: RailmrParams, loop_trained: bool = False, which: str | None = None) -> AnfisModel:
+def anfis_model(params: RailmrParams, which: str = "paper") -> AnfisModel:
     """The ANFIS inverse model of ``anfis.model_file`` (``which="paper"``, the default), ``anfis.loop_model_file``
-    (``"loop"`` or ``loop_trained``, errata A6) or ``anfis.envelope_model_file`` (``"envelope"``, A7); an empty
-    file name is the model shipped with railmr_damper."""
-    which = which or ("loop" if loop_trained else "paper")
+    (``"loop"``, errata A6) or ``anfis.envelope_model_file`` (``"envelope"``, A7); an empty file name is the model
+    shipped with railmr_damper."""
     if which not in ANFIS_MODELS:
         raise ValueError(f"ANFIS model must be one of {ANFIS_MODELS}, got {which!r}")
     a = params.anfis

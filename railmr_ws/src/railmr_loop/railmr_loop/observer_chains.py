@@ -117,7 +117,7 @@ def build_observer_chain(name: str, params: RailmrParams, *, inverse: str | None
                       sensing_delay_steps=ds, actuation_delay_steps=da,
                       info={"observer": True, "scheduled": system.scheduled})
         return kernelize(chain) if kernels else chain
-    model = anfis_model(params, loop_trained=name in SEMI_ACTIVE_HINF) if inverse == "anfis" else None
+    model = anfis_model(params, "loop" if name in SEMI_ACTIVE_HINF else "paper") if inverse == "anfis" else None
     changes = damper_overrides(name, cp)
     replica = damper_controller(params, inverse=inverse, model=model, **changes)
     damper = damper_controller(params, inverse=inverse, model=model, **changes)
