@@ -328,6 +328,26 @@ def test_hinf_sensor_fault_detected_excluded_and_recovered(setup_hinf, kind, tar
     assert_valid_currents(res)
 
 
+@pytest.mark.parametrize("target,value", [("bogie_front", 0.1), ("bogie_rear", 0.1), ("bogie_front", 0.2)])
+def test_hinf_real_time_jump_rule_finds_small_bogie_biases_as_isolated_jumps(setup_hinf, target, value):
+    """Real time judges the 12-sd jump over 2 samples (late forces give one-sample spikes); a bias step of
+    0.1-0.2 m/s^2 on a bogie sensor (8-12 sd at its onset, then absorbed by the detection filter) was then not
+    found on its own sensor (this seed: the car-body sensor of that end flagged instead). The isolated jump
+    (that sensor alone beyond monitor_z, the next sample of the same sign) finds it within a few ms."""
+    from railmr_loop.params import load_params
+    p, chain = setup_hinf
+    p_rt = load_params(None, {"simulation.duration_s": HINF_DUR, "simulation.warmup_s": 0.01, "simulation.seed": 4,
+                              "reliability.monitor_z_jump_samples": 2})
+    res, log = run((p_rt, chain), fault("bias", target, value))
+    t_det = next((t for t, s, w in events(log, target) if w.startswith("implausible")), None)
+    assert t_det is not None and T0 - 1e-9 <= t_det <= T0 + 0.01, events(log)
+    why = next(w for t, s, w in events(log, target) if t == t_det)
+    assert "alone (others" in why and "the same sign in the next sample" in why, why
+    assert [s for t, s, w in log["events"] if s != target and t < T0 + D] == [], events(log)
+    assert not log["failsafe"].any()
+    assert_valid_currents(res)
+
+
 @settings(max_examples=8, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.sampled_from(F.SENSOR_KINDS + F.ACTUATOR_KINDS), st.integers(0, 3),

@@ -15,9 +15,12 @@ and the collection by stamp) and decides, per accelerometer, whether it may upda
   learnt online while every sensor is healthy, ``monitor_sigma_tau_s``): ``|z| > monitor_z`` in
   ``monitor_hits`` of the last 5 samples, the largest ``|z|`` of the four (a bad sensor's innovation
   leaks into the others' through the state), or beyond ``monitor_z_jump`` in one sample (a step the
-  filter would absorb within a sample or two): faulty (noise burst, bias step, stuck, clipping);
-  the mean of the normalised innovation over ``monitor_mean_tau_s`` (EWMA) beyond ``monitor_mean_z``:
-  faulty (a bias step too small for the per-sample test);
+  filter would absorb within a sample or two; in real time over ``monitor_realtime_z_jump_samples``), or
+  beyond ``monitor_z`` in one sample while the other three stay below ``monitor_isolated_others_z``
+  (*isolated*, judged while all four are present and plausible: a sensor's own fault shows on it alone at
+  its onset, a late or held damper force on several sensors at once): faulty (noise burst, bias step,
+  stuck, clipping); the mean of the normalised innovation over ``monitor_mean_tau_s`` (EWMA) beyond
+  ``monitor_mean_z``: faulty (a bias step too small for the per-sample test);
 * stamps rejected by the guard (duplicates, reordering, stamps that jump back) are counted per sensor
   and reported (WARN), the samples themselves are then missing as above.
 
@@ -71,6 +74,8 @@ class MonitorSettings:
     z_jump: float = 12.0
     z_jump_samples: int = 1
     mean_tau_s: float = 0.02
+    isolated_others_z: float = 3.0
+    isolated_confirm_z: float = 1.5
 
     @classmethod
     def from_reliability(cls, rel) -> MonitorSettings:
@@ -80,7 +85,15 @@ class MonitorSettings:
                    sigma_tau_s=rel.monitor_sigma_tau_s, sigma_floor_m_s2=rel.monitor_sigma_floor_m_s2,
                    failsafe_count=rel.monitor_failsafe_count, mean_z=rel.monitor_mean_z,
                    mean_tau_s=rel.monitor_mean_tau_s, z_jump=rel.monitor_z_jump,
-                   z_jump_samples=rel.monitor_z_jump_samples)
+                   z_jump_samples=rel.monitor_z_jump_samples,
+                   isolated_others_z=rel.monitor_isolated_others_z,
+                   isolated_confirm_z=rel.monitor_isolated_confirm_z)
+
+
+def _others(z, i: int) -> str:
+    """The other sensors' |z| of the same sample, for the event text (a late force shows on several sensors, a
+    sensor's own fault on one)."""
+    return " (others " + ", ".join(f"{SENSORS[j]} {z[j]:.1f}" for j in range(len(z)) if j != i) + ")"
 
 
 class SensorMonitor:
@@ -104,7 +117,7 @@ class SensorMonitor:
         self.gamma = math.exp(-dt / settings.recover_s)
         self.reset()
         self._cfg = np.array([settings.z, settings.z_jump, settings.mean_z, self.alpha, self.beta,
-                              settings.sigma_floor_m_s2])
+                              settings.sigma_floor_m_s2, settings.isolated_others_z])
         self._icfg = np.array([settings.hits, settings.flat_samples, self.n_probation + self.n_recover,
                                settings.z_jump_samples], dtype=np.int64)
         self._none = np.zeros(len(SENSORS), dtype=bool)
@@ -148,6 +161,8 @@ class SensorMonitor:
         self.win_sum, self.win_n = np.zeros(n), np.zeros(n, dtype=int)   # excluded: offset over the clean window
         self.mean = np.zeros(n)                     # EWMA of the signed normalised innovation
         self.settling = -1                          # readmitted sensor whose filter is re-converging
+        self.isolated_sign = np.zeros(n)            # last sample's isolated jump (its sign), to confirm in this one
+        self._isolated_onset: dict = {}             # ... and its innovation, for the event text
         self.t = 0.0
         self.events: list[tuple[float, str, str]] = []   # (t s, sensor, what): detections and recoveries
 
@@ -189,7 +204,7 @@ class SensorMonitor:
         v = np.asarray(values, dtype=float)
         fast = self.fast
         if (fast is not None and predicted is not None and self.sd_full is not None and not self.hold_failsafe
-                and self.n_complete + 1 >= self.n_arm and not self.faulty.any()
+                and self.n_complete + 1 >= self.n_arm and not self.faulty.any() and not self.isolated_sign.any()
                 and not (self.settling >= 0 and self.k - self.readmitted[self.settling] < self.n_settle)
                 and fast(v, predicted, self.last, self.flat, self.miss_run, self.var, self.mean, self.hits,
                          self.clean, self.hold, self.z, self.jump_run, self._cfg, self._icfg)):
@@ -249,6 +264,21 @@ class SensorMonitor:
         self.k += 1
         return self.excluded
 
+    def _isolated(self, z) -> np.ndarray:
+        """Per sensor: beyond ``monitor_z`` in this sample while every other sensor is below
+        ``monitor_isolated_others_z`` (a fault of that sensor's own, not a force the model missed). Judged only
+        while all four are present and none is excluded or settling: a late force shows on several sensors,
+        and with one of them missing the others' jump could look alone (seen in real time: a sensor in a gap,
+        the held commands of the gap's first samples, one bogie sensor at 9-21 sd)."""
+        s = self.s
+        out = np.zeros(len(z), dtype=bool)
+        if s.isolated_others_z <= 0.0:
+            return out
+        for i in range(len(z)):
+            if z[i] > s.z:
+                out[i] = bool(np.all(np.delete(z, i) < s.isolated_others_z))
+        return out
+
     def _sd_out(self, out) -> np.ndarray:
         """Innovation sds of the filter without the sensors ``out`` (inf if none is known)."""
         key = tuple(int(i) for i in np.flatnonzero(out))
@@ -261,6 +291,7 @@ class SensorMonitor:
 
     def _innovation(self, v, yp, present, armed, problem) -> None:
         s = self.s
+        isolated_before, self.isolated_sign = self.isolated_sign, np.zeros(4)
         faulty_before = self.faulty.copy()
         settling = self.settling >= 0 and self.k - self.readmitted[self.settling] < self.n_settle
         if (faulty_before & ~self.gap).any():          # the filter runs without the faulty ones
@@ -307,23 +338,40 @@ class SensorMonitor:
         if not armed:
             return
         n_hits = self.hits.sum(axis=1)
+        # an isolated jump is confirmed by the next sample's innovation of the same sign: a step (bias, stuck,
+        # clipping) the filter has only partly absorbed; a force the model missed for one sample rebounds
+        isolated = self._isolated(z) if healthy else np.zeros(4, dtype=bool)
+        if s.isolated_confirm_z > 0.0:
+            confirmed = healthy & (isolated_before * zs > s.isolated_confirm_z)
+            self.isolated_sign = np.sign(zs) * isolated
+            onset = self._isolated_onset
+            self._isolated_onset = {int(i): (r[i], z[i], _others(z, i)) for i in np.flatnonzero(isolated)}
+        else:
+            confirmed, onset = isolated, {}
         cand = [i for i in range(4) if n_hits[i] >= s.hits or abs(self.mean[i]) > s.mean_z
-                or self.jump_run[i] >= s.z_jump_samples]
+                or self.jump_run[i] >= s.z_jump_samples or confirmed[i]]
         if not cand:
             return
         if not faulty_before.any():
             worst = max(cand, key=lambda i: z[i])      # the culprit; its error shows in the others too
-            self._flag(worst, f"implausible: innovation {r[worst]:+.3g} m/s^2 = {z[worst]:.0f} sd")
+            if confirmed[worst] and worst in onset:
+                r0, z0, others0 = onset[worst]
+                self._flag(worst, f"implausible: a jump of {r0:+.3g} m/s^2 = {z0:.0f} sd alone{others0}, "
+                                  f"the same sign in the next sample ({z[worst]:.1f} sd)")
+            else:
+                self._flag(worst, f"implausible: innovation {r[worst]:+.3g} m/s^2 = {z[worst]:.0f} sd"
+                                  f"{_others(z, worst)}")
             problem[worst] = True
         else:
             for i in cand:
                 if faulty_before[i]:
                     problem[i] = True               # still implausible without it: not clean
                 elif faulty_before.sum() < s.failsafe_count:
-                    self._flag(i, f"implausible: innovation {r[i]:+.3g} m/s^2 = {z[i]:.0f} sd")
+                    self._flag(i, f"implausible: innovation {r[i]:+.3g} m/s^2 = {z[i]:.0f} sd{_others(z, i)}")
                     problem[i] = True
         self.hits[:] = False                        # the evidence is spent on this verdict
         self.jump_run[:] = 0
+        self.isolated_sign[:] = 0.0
         self.mean[:] = 0.0
 
     # ------------------------------------------------------------------ reporting

@@ -97,6 +97,14 @@ class ReliabilityParams:
     monitor_z_jump_samples: int = bounded(min=1, max=10, default=1)
     #: the same in real time (a late command, held by the plant, gives one-sample spikes: docs/reliability.md)
     monitor_realtime_z_jump_samples: int = bounded(min=1, max=10, default=2)
+    #: one sensor beyond ``monitor_z`` in a single sample while the other three stay below this (all four
+    #: present and plausible): that sensor is faulty at once, in every time mode (a sensor's own fault shows on
+    #: it alone at its onset; a late or held damper force on several sensors at once; measured fault-free: no
+    #: sensor beyond 4.2 sd); 0: off
+    monitor_isolated_others_z: float = bounded(min=0.0, max=1e6, default=3.0)
+    #: ... confirmed by the next sample: the same sensor's innovation of the same sign beyond this many sd (a step
+    #: the filter has only partly absorbed; a force missed for one sample rebounds); 0: no confirmation
+    monitor_isolated_confirm_z: float = bounded(min=0.0, max=1e6, default=1.5)
     monitor_mean_z: float = bounded(gt=0.0, max=1e6, default=4.0)
     monitor_mean_tau_s: float = bounded(gt=0.0, max=10.0, unit="s", default=0.02)
 

@@ -18,9 +18,11 @@ from numba import njit
 
 @njit(cache=True)
 def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_out, jump_run, cfg, icfg):
-    """``cfg`` = (z, z_jump, mean_z, alpha, beta, sigma_floor), ``icfg`` = (hits, flat_samples,
-    n_probation + n_recover, z_jump_samples). Returns True if the sample was routine (state updated)."""
+    """``cfg`` = (z, z_jump, mean_z, alpha, beta, sigma_floor, isolated_others_z), ``icfg`` = (hits,
+    flat_samples, n_probation + n_recover, z_jump_samples). Returns True if the sample was routine (state
+    updated)."""
     z_th, z_jump, mean_z, alpha, beta, floor = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5]
+    iso_z = cfg[6]
     n_hits_needed, flat_samples, n_hold_reset, jump_needed = icfg[0], icfg[1], icfg[2], icfg[3]
     n = v.shape[0]
     zs = np.empty(n)
@@ -52,6 +54,13 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
         jr = jump_run[i] + 1 if z > z_jump else 0
         if c >= n_hits_needed or abs(new_mean[i]) > mean_z or jr >= jump_needed:
             return False
+        if hit and iso_z > 0.0:                  # alone beyond z while the others stay low: a candidate
+            alone = True
+            for j in range(n):
+                if j != i and abs(zs[j]) >= iso_z:
+                    alone = False
+            if alone:
+                return False
     # routine: commit
     for i in range(n):
         flat[i] = flat[i] + 1 if v[i] == last[i] else 1

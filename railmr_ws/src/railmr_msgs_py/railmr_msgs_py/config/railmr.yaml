@@ -251,6 +251,8 @@
       monitor_z_jump: 12.0         # ... or beyond this in a single sample (a step the filter would absorb)
       monitor_z_jump_samples: 1    # ... in this many consecutive samples
       monitor_realtime_z_jump_samples: 2  # real time: two (one-sample spikes of late commands, docs/reliability.md)
+      monitor_isolated_others_z: 3.0  # one sensor beyond monitor_z while the other three stay below this (0: off) ...
+      monitor_isolated_confirm_z: 1.5  # ... and its next innovation of the same sign beyond this: faulty (0: at once)
       monitor_flat_samples: 5      # this many identical consecutive values: stuck or clipped (raise for a quantised DAQ)
       monitor_gap_samples: 10      # missing this many samples in a row: a gap (faulty); lock-step: also when the others run ahead
       monitor_realtime_gap_samples: 40  # real time: a sensor's sample is given up when the others are this far ahead
