@@ -8,7 +8,11 @@ inputs; the watchdog trips up to the plant's final diagnostics apart from the on
 checks the recording (every sample stamp of the loop topics present once; the
 recorder's own ``missing_samples``).
 
-    python bench/soak.py --seconds 600 --out out/soak.json [--compose]
+    python bench/soak.py --seconds 600 --out out/soak.json [--compose | --split]
+
+``--split`` is the HIL layout: the virtual hardware (plant and MR dampers) composed in one ``railmr launch
+--compose --nodes plant,mr_damper`` (with the recorder), the controller side in a second launch, each of its three
+nodes its own process, as a bench runs them against real hardware.
 """
 from __future__ import annotations
 
@@ -47,7 +51,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--controller", default="hinf")
-    ap.add_argument("--compose", action="store_true")
+    layout = ap.add_mutually_exclusive_group()
+    layout.add_argument("--compose", action="store_true", help="every node in one process")
+    layout.add_argument("--split", action="store_true",
+                        help="plant and MR dampers in one process, the controller side each its own")
     ap.add_argument("--sample-every", type=float, default=5.0, help="RSS sampling period, s")
     ap.add_argument("--out", required=True)
     ap.add_argument("--keep-bag", default=None, help="keep the bag in this directory")
@@ -64,6 +71,17 @@ def main(argv=None) -> int:
            "--set", "simulation.warmup_s:=0.0"]
     if args.compose:
         cmd.append("--compose")
+    controller_side = None
+    if args.split:
+        cmd += ["--compose", "--nodes", "plant,mr_damper"]
+        # the controller side first (it waits for the hardware's topics); it runs on for a while after the plant
+        # has finished, and is stopped then
+        controller_side = subprocess.Popen(
+            [args.railmr, "launch", "--mode", "realtime", "--controller", args.controller, "--duration",
+             str(args.seconds + 120.0), "--nodes", "sensor_delay,system_controller,damper_controller", "--quiet-nodes",
+             "--ready-timeout", "120", "--set", "simulation.warmup_s:=0.0"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(3.0)
     t_start = time.monotonic()
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     rss: dict[int, list] = {}
@@ -77,7 +95,7 @@ def main(argv=None) -> int:
             now = time.monotonic()
             if now >= next_sample:
                 next_sample = now + args.sample_every
-                for pid in _children(p.pid):
+                for pid in _children(p.pid) + (_children(controller_side.pid) if controller_side else []):
                     kb = _rss_kb(pid)
                     if kb is None:
                         continue
@@ -92,8 +110,14 @@ def main(argv=None) -> int:
     finally:
         if p.poll() is None:
             p.kill()
+        if controller_side is not None and controller_side.poll() is None:
+            controller_side.terminate()
+            try:
+                controller_side.wait(30)
+            except subprocess.TimeoutExpired:
+                controller_side.kill()
     err = "".join(stderr_lines)
-    result: dict = {"controller": args.controller, "compose": args.compose, "seconds": args.seconds,
+    result: dict = {"controller": args.controller, "compose": args.compose, "split": args.split, "seconds": args.seconds,
                     "launch_rc": p.returncode, "wall_s": time.monotonic() - t_start}
     m = re.search(r"deadline misses ([0-9.]+) %", err)
     result["launch_deadline_miss_pct"] = float(m.group(1)) if m else None
