@@ -66,9 +66,9 @@ def main(argv=None) -> int:
 
     tmp = Path(tempfile.mkdtemp(prefix="railmr_soak_"))
     bag = Path(args.keep_bag) if args.keep_bag else tmp / "bag"
-    cmd = [args.railmr, "launch", "--mode", "realtime", "--controller", args.controller, "--duration",
-           str(args.seconds), "--record", str(bag), "--quiet-nodes", "--ready-timeout", "120",
-           "--set", "simulation.warmup_s:=0.0"]
+    launch = [args.railmr, "launch", "--mode", "realtime", "--controller", args.controller, "--quiet-nodes",
+              "--ready-timeout", "120", "--set", "simulation.warmup_s:=0.0"]
+    cmd = launch + ["--duration", str(args.seconds), "--record", str(bag)]
     if args.compose:
         cmd.append("--compose")
     controller_side = None
@@ -77,9 +77,7 @@ def main(argv=None) -> int:
         # the controller side first (it waits for the hardware's topics); it runs on for a while after the plant
         # has finished, and is stopped then
         controller_side = subprocess.Popen(
-            [args.railmr, "launch", "--mode", "realtime", "--controller", args.controller, "--duration",
-             str(args.seconds + 120.0), "--nodes", "sensor_delay,system_controller,damper_controller", "--quiet-nodes",
-             "--ready-timeout", "120", "--set", "simulation.warmup_s:=0.0"],
+            launch + ["--duration", str(args.seconds + 120.0), "--nodes", "sensor_delay,system_controller,damper_controller"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(3.0)
     t_start = time.monotonic()

@@ -161,8 +161,8 @@ class SensorMonitor:
         self.win_sum, self.win_n = np.zeros(n), np.zeros(n, dtype=int)   # excluded: offset over the clean window
         self.mean = np.zeros(n)                     # EWMA of the signed normalised innovation
         self.settling = -1                          # readmitted sensor whose filter is re-converging
-        self.isolated_sign = np.zeros(n)            # last sample's isolated jump (its sign), to confirm in this one
-        self._isolated_onset: dict = {}             # ... and its innovation, for the event text
+        #: last sample's isolated jumps, to confirm in this one: {sensor: (innovation m/s^2, that sample's |z|)}
+        self.isolated_onset: dict[int, tuple[float, np.ndarray]] = {}
         self.t = 0.0
         self.events: list[tuple[float, str, str]] = []   # (t s, sensor, what): detections and recoveries
 
@@ -204,7 +204,7 @@ class SensorMonitor:
         v = np.asarray(values, dtype=float)
         fast = self.fast
         if (fast is not None and predicted is not None and self.sd_full is not None and not self.hold_failsafe
-                and self.n_complete + 1 >= self.n_arm and not self.faulty.any() and not self.isolated_sign.any()
+                and self.n_complete + 1 >= self.n_arm and not self.faulty.any() and not self.isolated_onset
                 and not (self.settling >= 0 and self.k - self.readmitted[self.settling] < self.n_settle)
                 and fast(v, predicted, self.last, self.flat, self.miss_run, self.var, self.mean, self.hits,
                          self.clean, self.hold, self.z, self.jump_run, self._cfg, self._icfg)):
@@ -291,7 +291,7 @@ class SensorMonitor:
 
     def _innovation(self, v, yp, present, armed, problem) -> None:
         s = self.s
-        isolated_before, self.isolated_sign = self.isolated_sign, np.zeros(4)
+        onset, self.isolated_onset = self.isolated_onset, {}
         faulty_before = self.faulty.copy()
         settling = self.settling >= 0 and self.k - self.readmitted[self.settling] < self.n_settle
         if (faulty_before & ~self.gap).any():          # the filter runs without the faulty ones
@@ -342,10 +342,9 @@ class SensorMonitor:
         # clipping) the filter has only partly absorbed; a force the model missed for one sample rebounds
         isolated = self._isolated(z) if healthy else np.zeros(4, dtype=bool)
         if s.isolated_confirm_z > 0.0:
-            confirmed = healthy & (isolated_before * zs > s.isolated_confirm_z)
-            self.isolated_sign = np.sign(zs) * isolated
-            onset = self._isolated_onset
-            self._isolated_onset = {int(i): (r[i], z[i], _others(z, i)) for i in np.flatnonzero(isolated)}
+            confirmed = np.array([healthy and i in onset
+                                  and math.copysign(1.0, onset[i][0]) * zs[i] > s.isolated_confirm_z for i in range(4)])
+            self.isolated_onset = {int(i): (r[i], z.copy()) for i in np.flatnonzero(isolated)}
         else:
             confirmed, onset = isolated, {}
         cand = [i for i in range(4) if n_hits[i] >= s.hits or abs(self.mean[i]) > s.mean_z
@@ -355,8 +354,9 @@ class SensorMonitor:
         if not faulty_before.any():
             worst = max(cand, key=lambda i: z[i])      # the culprit; its error shows in the others too
             if confirmed[worst] and worst in onset:
-                r0, z0, others0 = onset[worst]
-                self._flag(worst, f"implausible: a jump of {r0:+.3g} m/s^2 = {z0:.0f} sd alone{others0}, "
+                r0, z0 = onset[worst]
+                self._flag(worst, f"implausible: a jump of {r0:+.3g} m/s^2 = {z0[worst]:.0f} sd "
+                                  f"alone{_others(z0, worst)}, "
                                   f"the same sign in the next sample ({z[worst]:.1f} sd)")
             else:
                 self._flag(worst, f"implausible: innovation {r[worst]:+.3g} m/s^2 = {z[worst]:.0f} sd"
@@ -371,7 +371,7 @@ class SensorMonitor:
                     problem[i] = True
         self.hits[:] = False                        # the evidence is spent on this verdict
         self.jump_run[:] = 0
-        self.isolated_sign[:] = 0.0
+        self.isolated_onset = {}
         self.mean[:] = 0.0
 
     # ------------------------------------------------------------------ reporting
