@@ -28,12 +28,14 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
     zs = np.empty(n)
     r = np.empty(n)
     new_mean = np.empty(n)
+    new_flat = np.empty(n, dtype=np.int64)
+    new_jump = np.empty(n, dtype=np.int64)
     any_hit = False
     for i in range(n):
         if not math.isfinite(v[i]):
             return False
-        f = flat[i] + 1 if v[i] == last[i] else 1
-        if f >= flat_samples:
+        new_flat[i] = flat[i] + 1 if v[i] == last[i] else 1
+        if new_flat[i] >= flat_samples:
             return False
         r[i] = v[i] - yp[i]
         sd = math.sqrt(max(var[i], floor * floor))
@@ -51,8 +53,8 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
         c = 1 if hit else 0
         for j in range(1, hits.shape[1]):
             c += hits[i, j]
-        jr = jump_run[i] + 1 if z > z_jump else 0
-        if c >= n_hits_needed or abs(new_mean[i]) > mean_z or jr >= jump_needed:
+        new_jump[i] = jump_run[i] + 1 if z > z_jump else 0
+        if c >= n_hits_needed or abs(new_mean[i]) > mean_z or new_jump[i] >= jump_needed:
             return False
         if hit and iso_z > 0.0:                  # alone beyond z while the others stay low: a candidate
             alone = True
@@ -63,7 +65,7 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
                 return False
     # routine: commit
     for i in range(n):
-        flat[i] = flat[i] + 1 if v[i] == last[i] else 1
+        flat[i] = new_flat[i]
         last[i] = v[i]
         miss_run[i] = 0
         mean[i] = new_mean[i]
@@ -71,7 +73,7 @@ def routine_step(v, yp, last, flat, miss_run, var, mean, hits, clean, hold, z_ou
         for j in range(hits.shape[1] - 1):
             hits[i, j] = hits[i, j + 1]
         hits[i, hits.shape[1] - 1] = abs(zs[i]) > z_th
-        jump_run[i] = jump_run[i] + 1 if abs(zs[i]) > z_jump else 0
+        jump_run[i] = new_jump[i]
         clean[i] += 1
         if clean[i] > n_hold_reset:
             hold[i] = 1
