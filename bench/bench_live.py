@@ -32,6 +32,7 @@ BIN = Path(sys.executable).parent
 sys.path.insert(0, str(ROOT / "tests" / "live"))
 sys.path.insert(0, str(ROOT))
 from bench.run_benchmarks import machine  # noqa: E402  (after the paths)
+from railmr_msgs_py import topics as T  # noqa: E402
 
 MODES = ("none", "idle", "reading", "stalled")
 LABELS = {"none": "without `--live`", "idle": "`--live`, no viewer", "reading": "`--live`, a viewer reading everything",
@@ -60,7 +61,6 @@ def _bag_check(bag: Path) -> tuple[bool, dict, list[int]]:
     receive times of the first accelerometer's samples)."""
     from railmr_bringup import bag as B
     from railmr_bringup.stamps import stamp_of
-    from railmr_msgs_py import topics as T
     loop = {t.name for t in T.ALL_TOPICS if t.qos in (T.DATA, T.CLOCK)}
     every = {T.CLOCK_TOPIC.name: 10}                        # graph.clock_every_n
     stamps: dict[str, list] = {}
@@ -94,12 +94,12 @@ def run(mode: str) -> dict:
         p = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         if mode == "reading":
             def read():
-                s = watch_sync(f"ws://127.0.0.1:{port}", n_channels=17, stop=lambda: p.poll() is not None)
+                s = watch_sync(f"ws://127.0.0.1:{port}", n_channels=len(T.ALL_TOPICS), stop=lambda: p.poll() is not None)
                 subscribed[0] = s.subscribed_at
             viewer = threading.Thread(target=read, daemon=True)
             viewer.start()
         elif mode == "stalled":
-            viewer = StalledViewer(port, 17)
+            viewer = StalledViewer(port, len(T.ALL_TOPICS))
             subscribed[0] = viewer.subscribed_at
         _, err = p.communicate(timeout=900)
         if isinstance(viewer, threading.Thread):

@@ -192,3 +192,20 @@ def test_stalls_run_above_the_nodes_realtime_priority():
         inside = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
     assert inside == ((os.SCHED_FIFO, 51) if allowed else before)
+
+
+def test_a_stuck_launcher_prints_its_stacks_and_exits():
+    """The launcher's watchdog (:func:`railmr_bringup.launcher._still_alive`): a loop that does not come round
+    within ``LAUNCHER_STUCK_S`` prints where every thread is and exits 1 instead of hanging (its nodes die
+    with it). Here the watchdog is armed with a short limit and the process then sleeps in a known frame."""
+    import sys
+    code = ("import time\n"
+            "import railmr_bringup.launcher as L\n"
+            "L.LAUNCHER_STUCK_S = 0.3\n"
+            "def stuck_in_here():\n"
+            "    time.sleep(30)\n"
+            "L._still_alive()\n"
+            "stuck_in_here()\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1, (p.returncode, p.stderr)
+    assert "Timeout" in p.stderr and "stuck_in_here" in p.stderr, p.stderr

@@ -22,9 +22,13 @@ from pathlib import Path
 
 from foxglove_client import StalledViewer, watch_sync
 
+from railmr_msgs_py import topics as T
+
 RAILMR = str(Path(sys.executable).parent / "railmr")
-#: every contract topic is a channel of the live node
-N_CONTRACT_TOPICS = 17
+#: every contract topic is a channel of the live node. (It was a literal 17 after the contract had grown to 18:
+#: a viewer that connected between the 17th and the 18th channel's advertisement subscribed to 17, and the
+#: live node's diagnostics then said 17, a failure seen twice in suite runs.)
+N_CONTRACT_TOPICS = len(T.ALL_TOPICS)
 
 
 def free_port() -> int:

@@ -100,9 +100,10 @@ def test_live_node_reports_its_counts_on_diagnostics(live_run):
     last = seen[-1]
     assert {"received", "logged", "unwatched", "lost", "viewer_queue_full", "viewers", "subscribed"} <= set(last)
     assert int(last["logged"]) > 0 and int(last["viewers"]) == 2
-    # it followed the viewers to every topic (once, in a suite run, its last report said 17 of the 18, cause not
-    # found; the count at its peak is what is pinned)
-    assert max(int(d["subscribed"]) for d in seen) == len(T.ALL_TOPICS), [d["subscribed"] for d in seen]
+    # it followed the viewers to every topic (twice in suite runs it said 17 of the 18: the driver's viewers
+    # waited for 17 channels, a count from before the contract grew, and one that connected while the live
+    # node was creating its channels subscribed to the first 17)
+    assert int(last["subscribed"]) == len(T.ALL_TOPICS), [d["subscribed"] for d in seen]
 
 
 def test_replay_live_serves_the_bag(live_run, ros_env, tmp_path):

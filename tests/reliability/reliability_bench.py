@@ -52,6 +52,20 @@ def _diag_sub(node, store: list):
     node.create_subscription(DiagnosticArray, T.DIAGNOSTICS.name, cb, T.qos(T.DIAG))
 
 
+def _request_stacks(pid: int) -> None:
+    """SIGUSR1 to ``pid`` and its child processes (read from /proc)."""
+    pids = [pid]
+    try:
+        pids += [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        pass
+    for p in pids:
+        try:
+            os.kill(p, signal.SIGUSR1)
+        except ProcessLookupError:
+            pass
+
+
 def _spin_for(ex, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -350,6 +364,10 @@ def main():
         try:
             _, err = launch.communicate(timeout=120)
         except subprocess.TimeoutExpired:
+            # where it hangs (once in CI the launcher said nothing for 120 s after the plant's "run finished"):
+            # the launcher and its nodes print their stacks (SIGUSR1, faulthandler) before they are killed
+            _request_stacks(launch.pid)
+            time.sleep(2.0)
             launch.kill()
             _, err = launch.communicate()
         res["launch_rc"], res["launch_stderr"] = launch.returncode, err

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import faulthandler
 import os
 import resource
 import shutil
@@ -53,7 +54,7 @@ from std_msgs.msg import String
 from railmr_msgs_py import topics as T
 from railmr_msgs_py.errors import RailmrUserError
 from railmr_msgs_py.faults import REALTIME_ONLY_KINDS, load_fault_script
-from railmr_msgs_py.node_runtime import ACTIVATE_LINE, STANDBY_ENV, set_ros_defaults
+from railmr_msgs_py.node_runtime import ACTIVATE_LINE, STANDBY_ENV, register_stack_dump, set_ros_defaults
 from railmr_msgs_py.reliability import EXIT_DIVERGED
 
 from .launch_config import LaunchConfig, default_roles, validate
@@ -65,6 +66,16 @@ EXTRA_NODES = {
     T.LIVE: "railmr_live",             # Foxglove live view: `--live` -> -p live.host:=H -p live.port:=P
 }
 COMPOSED_SCRIPT = "railmr_graph_composed"
+#: the launcher's own loop not coming round for this long (seen once in CI: not a line for 120 s after the
+#: plant's "run finished", where it was stuck not captured) prints its stacks and exits 1 (its nodes die
+#: with it: ``PR_SET_PDEATHSIG``) instead of hanging
+LAUNCHER_STUCK_S = 60.0
+
+
+def _still_alive(extra_s: float = 0.0) -> None:
+    """Re-arm the watchdog of :data:`LAUNCHER_STUCK_S` (``faulthandler``: a C thread, so it fires while
+    the main thread is stuck in C)."""
+    faulthandler.dump_traceback_later(LAUNCHER_STUCK_S + extra_s, exit=True)
 
 
 @contextlib.contextmanager
@@ -240,6 +251,7 @@ class Launcher:
         self.stalls_done: list[tuple[str, float, float]] = []
 
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        register_stack_dump()           # SIGUSR1: the launcher's own stacks on stderr, as the nodes do
         ctx = rclpy.Context()
         rclpy.init(context=ctx, args=["railmr_launch"], signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("railmr_launcher", context=ctx, start_parameter_services=False)
@@ -262,6 +274,7 @@ class Launcher:
             connected_at = None
             overrun_s = self._overrun_limit_s() if has_plant and cfg.mode == "realtime" else None
             while outcome is None:
+                _still_alive()
                 ex.spin_once(timeout_sec=0.05)
                 now = time.monotonic()
                 if connected_at is None and expect <= self.ready:
@@ -285,6 +298,7 @@ class Launcher:
                         _log(f"node '{name}' (pid {proc.pid}) died ({how}); restarting it "
                              f"({restart_count[name]}/{self.rel.max_restarts})")
                         self.ready.discard(name)
+                        _still_alive(self.rel.restart_delay_s)
                         end = time.monotonic() + self.rel.restart_delay_s
                         while time.monotonic() < end:
                             ex.spin_once(timeout_sec=0.02)
@@ -311,6 +325,7 @@ class Launcher:
                 elif overrun_s is not None and connected_at is not None and now - connected_at > overrun_s:
                     outcome = self._overran(now - connected_at)
             # a little time for the last diagnostics to arrive
+            _still_alive()
             end = time.monotonic() + (0.3 if outcome.finished else 0.0)
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.05)
@@ -329,11 +344,13 @@ class Launcher:
             outcome.result_file = self.result_file if outcome.finished else None
             return outcome
         finally:
+            _still_alive()
             if outcome is None:
                 self._stop_all()
             ex.remove_node(node)
             node.destroy_node()
             rclpy.shutdown(context=ctx)
+            faulthandler.cancel_dump_traceback_later()
             for s, h in old.items():
                 signal.signal(s, h)
 
@@ -346,6 +363,7 @@ class Launcher:
         proc = self.procs.get(fault.target)
         if proc is None or proc.poll() is not None:
             return
+        _still_alive(fault.duration_s)
         with _fifo_above(self.cfg.realtime_priority if self.cfg.mode == "realtime" else 0):
             start = time.monotonic()
             os.kill(proc.pid, signal.SIGSTOP)
