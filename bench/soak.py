@@ -39,6 +39,15 @@ def _rss_kb(pid: int) -> int | None:
     return None
 
 
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of ``pid`` so far (/proc/PID/stat, all its threads)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _children(pid: int) -> list[int]:
     try:
         out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
@@ -83,6 +92,7 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     rss: dict[int, list] = {}
+    cpu_seen: dict[int, tuple] = {}      # pid -> ((t, cpu s) first seen, (t, cpu s) last seen)
     names: dict[int, str] = {}
     stderr_lines: list[str] = []
     reader = threading.Thread(target=lambda: stderr_lines.extend(iter(p.stderr.readline, "")), daemon=True)
@@ -103,6 +113,9 @@ def main(argv=None) -> int:
                         except OSError:
                             names[pid] = str(pid)
                     rss.setdefault(pid, []).append((now - t_start, kb))
+                    cpu = _cpu_s(pid)
+                    if cpu is not None:
+                        cpu_seen[pid] = (cpu_seen[pid][0] if pid in cpu_seen else (now, cpu), (now, cpu))
             time.sleep(0.2)
         reader.join(10)
     finally:
@@ -131,6 +144,9 @@ def main(argv=None) -> int:
                                       "series_mb": [(round(t, 1), round(kb / 1024, 2)) for t, kb in
                                                     series[::max(1, int(30 / args.sample_every))]]}
     result["rss"] = mem
+    # CPU: the share of one core each process took between its first and last sample (where the 2 cores go)
+    result["cpu_core_fraction"] = {f"{names[pid]}[{pid}]": round((c1 - c0) / (t1 - t0), 3)
+                                   for pid, ((t0, c0), (t1, c1)) in cpu_seen.items() if t1 > t0}
     result["rss_growth_max_mb"] = max((v["growth_mb"] for v in mem.values()), default=None)
     # the bag: last diagnostics of each node, completeness of the loop topics
     diag: dict = {}
