@@ -65,6 +65,8 @@ def main(argv=None) -> int:
     layout.add_argument("--split", action="store_true",
                         help="plant and MR dampers in one process, the controller side each its own")
     ap.add_argument("--sample-every", type=float, default=5.0, help="RSS sampling period, s")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY:=VALUE",
+                    help="a parameter override for every launch (as railmr launch --set)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--keep-bag", default=None, help="keep the bag in this directory")
     ap.add_argument("--railmr", default=os.path.join(os.path.dirname(sys.executable), "railmr"))
@@ -77,6 +79,8 @@ def main(argv=None) -> int:
     bag = Path(args.keep_bag) if args.keep_bag else tmp / "bag"
     launch = [args.railmr, "launch", "--mode", "realtime", "--controller", args.controller, "--quiet-nodes",
               "--ready-timeout", "120", "--set", "simulation.warmup_s:=0.0"]
+    for kv in args.set:
+        launch += ["--set", kv]
     cmd = launch + ["--duration", str(args.seconds), "--record", str(bag)]
     if args.compose:
         cmd.append("--compose")
@@ -129,6 +133,7 @@ def main(argv=None) -> int:
                 controller_side.kill()
     err = "".join(stderr_lines)
     result: dict = {"controller": args.controller, "compose": args.compose, "split": args.split, "seconds": args.seconds,
+                    "set": list(args.set),
                     "launch_rc": p.returncode, "wall_s": time.monotonic() - t_start}
     m = re.search(r"deadline misses ([0-9.]+) %", err)
     result["launch_deadline_miss_pct"] = float(m.group(1)) if m else None
