@@ -13,7 +13,8 @@ realtime --nodes sensor_delay,system_controller,damper_controller``) is started 
 Writes JSON: samples sent, commands received, answered in time (before the step they act at),
 sample-to-command latency percentiles (the command's arrival minus the sample's publication, wall
 clock), tick lateness, the car-body RMS of the run and of a passive run of the same vehicle and
-track (and so the reductions), and the launch's log.
+track (and so the reductions), the controller side's last ``/diagnostics`` before the stream stops (the sensor
+monitor's events, the damper controller's watchdog trips), and the launch's log.
 
     python bench/hil_stream.py --controller hinf --seconds 10 --out out/hil.json [--compose]
 """
@@ -68,6 +69,10 @@ def main(argv=None) -> int:
     params = load_params(args.params, overrides)
     chain = build_chain(args.controller, params)
     dampers = chain.actuator                              # the bench's "hardware" dampers
+    # their compiled step loads on its first call (209 ms measured): do it now, not in the stream's first tick
+    # (it made every streaming run start with a 0.3 s gap: the controller side's fail-safe, 4 monitor events)
+    dampers.step(np.zeros(2), np.zeros(2), np.zeros(2))
+    dampers.reset()
     plant = Plant(params.plant, semi_active=True, seed=args.seed)
     dt_ns = int(round(params.control_period_s * 1e9))
     _, d_a = params.delay_steps()
@@ -108,6 +113,15 @@ def main(argv=None) -> int:
         commands[ns] = cur
         arrival[ns] = time.monotonic_ns()
     sub = node.create_subscription(T.CURRENT_COMMAND.msg, T.CURRENT_COMMAND.name, on_current, qos, raw=True)
+    # the controller side's own view (its /diagnostics): the sensor monitor's events and the watchdogs' trips
+    from diagnostic_msgs.msg import DiagnosticArray
+    diagnostics: dict[str, dict] = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            diagnostics[st.name] = {kv.key: kv.value for kv in st.values} | {"_level": int(st.level[0]),
+                                                                              "_message": st.message}
+    node.create_subscription(DiagnosticArray, T.DIAGNOSTICS.name, on_diag, T.qos(T.DIAG))
     ex = EventsExecutor()
     ex.add_node(node)
     result: dict = {"ok": False, "controller": args.controller, "compose": args.compose, "delay_at": args.delay_at}
@@ -158,8 +172,16 @@ def main(argv=None) -> int:
             force = dampers.step(out.piston_displacement_m, out.piston_velocity_m_s, current)
             plant.step(force)
         end = time.monotonic() + 0.5
+        at_end = {k: dict(v) for k, v in diagnostics.items()}     # before the watchdogs see the stream stop
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
+        sc, dc = at_end.get("railmr/system_controller", {}), at_end.get("railmr/damper_controller", {})
+        result["monitor"] = {"event_count": int(sc.get("monitor_event_count", 0) or 0),
+                             "events": sc.get("monitor_events", ""), "failsafe": sc.get("monitor_failsafe"),
+                             "late_samples": sc.get("late_samples"),
+                             "damper_controller_watchdog_trips": int(dc.get("watchdog_trips", 0) or 0),
+                             "failsafe_commands": int(dc.get("failsafe_commands", 0) or 0)}
+        result["controller_side_diagnostics"] = at_end
         meas = slice(n_in, n)
         lat = [(arrival[s] - sent_mono[k]) * 1e-9 for k, s in enumerate(stamps) if s in arrival and k >= n_in]
         answered_in_time = sum(1 for k in range(n_in, n - act_lag) if stamps[k] in arrival
@@ -173,6 +195,8 @@ def main(argv=None) -> int:
         result.update(ok=True, samples=int(n - n_in), commands=int(sum(1 for s in stamps[meas] if s in arrival)),
                       answered_in_time_fraction=answered_in_time / max(n - n_in - act_lag, 1),
                       commands_late=int(late), latency=_percentiles(lat), tick_lateness=_percentiles(lateness[n_in:]),
+                      run_in_tick_lateness=_percentiles(lateness[:n_in]),
+                      first_ticks_lateness_ms=[round(x * 1e3, 3) for x in lateness[:10]],
                       carbody_rms=rms[:3].tolist(), passive_carbody_rms=rms_p[:3].tolist(),
                       reduction_pct=(100 * (rms_p[:3] - rms[:3]) / rms_p[:3]).tolist())
     except RuntimeError as exc:
