@@ -60,6 +60,7 @@ def main(argv=None) -> int:
 
     from railmr_loop.chains import build_chain
     from railmr_loop.engine import run
+    from railmr_loop.kernels.components import warm_up
     from railmr_loop.params import load_params
     from railmr_msgs_py.process import limit_blas_threads
     from railmr_plant.plant import Plant
@@ -69,10 +70,11 @@ def main(argv=None) -> int:
     params = load_params(args.params, overrides)
     chain = build_chain(args.controller, params)
     dampers = chain.actuator                              # the bench's "hardware" dampers
-    # their compiled step loads on its first call (209 ms measured): do it now, not in the stream's first tick
-    # (it made every streaming run start with a 0.3 s gap: the controller side's fail-safe, 4 monitor events)
-    dampers.step(np.zeros(2), np.zeros(2), np.zeros(2))
-    dampers.reset()
+    # compiled kernels load on their first call (the dampers' 209 ms measured): now, as a node does before it is
+    # ready, not in the stream's first tick (it made every streaming run start with a 0.3 s gap: the controller
+    # side's fail-safe, 4 monitor events)
+    if chain.info.get("kernels"):
+        warm_up(chain)
     plant = Plant(params.plant, semi_active=True, seed=args.seed)
     dt_ns = int(round(params.control_period_s * 1e9))
     _, d_a = params.delay_steps()
