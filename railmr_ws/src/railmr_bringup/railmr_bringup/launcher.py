@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import faulthandler
+import math
 import os
 import resource
 import shutil
@@ -70,12 +71,20 @@ COMPOSED_SCRIPT = "railmr_graph_composed"
 #: plant's "run finished", where it was stuck not captured) prints its stacks and exits 1 (its nodes die
 #: with it: ``PR_SET_PDEATHSIG``) instead of hanging
 LAUNCHER_STUCK_S = 60.0
+#: the watchdog is re-armed at most this often: each re-arm stops and starts faulthandler's thread (52 us
+#: measured), which the loop's 20 iterations a second need not pay; so it fires after 59-60 s stuck
+_REARM_EVERY_S = 1.0
+_armed = {"at": -math.inf, "extra_s": 0.0}
 
 
 def _still_alive(extra_s: float = 0.0) -> None:
     """Re-arm the watchdog of :data:`LAUNCHER_STUCK_S` (``faulthandler``: a C thread, so it fires while
-    the main thread is stuck in C)."""
+    the main thread is stuck in C); ``extra_s`` (a stall, a restart delay) lengthens it this once."""
+    now = time.monotonic()
+    if extra_s == 0.0 and _armed["extra_s"] == 0.0 and now - _armed["at"] < _REARM_EVERY_S:
+        return
     faulthandler.dump_traceback_later(LAUNCHER_STUCK_S + extra_s, exit=True)
+    _armed.update(at=now, extra_s=extra_s)
 
 
 @contextlib.contextmanager
@@ -351,6 +360,7 @@ class Launcher:
             node.destroy_node()
             rclpy.shutdown(context=ctx)
             faulthandler.cancel_dump_traceback_later()
+            _armed.update(at=-math.inf, extra_s=0.0)
             for s, h in old.items():
                 signal.signal(s, h)
 
