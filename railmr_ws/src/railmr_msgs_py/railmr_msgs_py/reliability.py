@@ -98,7 +98,8 @@ class ReliabilityParams:
     #: the same in real time (a late command, held by the plant, gives one-sample spikes: docs/reliability.md)
     monitor_realtime_z_jump_samples: int = bounded(min=1, max=10, default=2)
     #: one sensor beyond ``monitor_z`` in a single sample while the other three stay below this (all four
-    #: present and plausible): that sensor is faulty at once, in every time mode (a sensor's own fault shows on
+    #: present and plausible): that sensor is faulty, in every time mode, once the next sample confirms it
+    #: (``monitor_isolated_confirm_z``; with 0 there, at once) (a sensor's own fault shows on
     #: it alone at its onset; a late or held damper force on several sensors at once; measured fault-free: no
     #: sensor beyond 4.2 sd); 0: off
     monitor_isolated_others_z: float = bounded(min=0.0, max=1e6, default=3.0)
