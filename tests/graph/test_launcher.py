@@ -209,3 +209,63 @@ def test_a_stuck_launcher_prints_its_stacks_and_exits():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert p.returncode == 1, (p.returncode, p.stderr)
     assert "Timeout" in p.stderr and "stuck_in_here" in p.stderr, p.stderr
+
+
+_HANGING_TEARDOWN = """
+import sys, time
+import rclpy.node
+import railmr_msgs_py.node_runtime as R
+R.TEARDOWN_LIMIT_S = 0.5
+
+class HangsOnTheWayOut(rclpy.node.Node):
+    done, ends_run, max_linger_s, exit_code = True, True, 0.0, int(sys.argv[1])
+    def __init__(self):
+        super().__init__("hangs_on_the_way_out")
+    def next_wake_ns(self):
+        return None
+    def poll(self):
+        pass
+    def linger_done(self):
+        return True
+    def destroy_node(self):
+        stuck_in_the_teardown()
+
+def stuck_in_the_teardown():
+    time.sleep(30)
+
+sys.exit(R.main([HangsOnTheWayOut], argv=[sys.argv[0]]))
+"""
+
+
+@pytest.mark.parametrize("run_code", [0, 1])
+def test_a_teardown_that_hangs_is_cut_short_and_says_how_the_run_ended(ros_env, run_code):
+    """``node_runtime.main`` bounds the teardown after a run (``TEARDOWN_LIMIT_S``; seen in CI: Fast DDS's
+    participant deletion in ``destroy_node`` not returning after a finished run). It prints the stacks; a run
+    that ended cleanly is then killed by ``TEARDOWN_CUT_SHORT_SIGNAL`` (the launcher's warning, not a
+    failure), a run that had failed still exits 1."""
+    import sys
+
+    from railmr_msgs_py.node_runtime import TEARDOWN_CUT_SHORT_SIGNAL
+    p = subprocess.run(ns([sys.executable, "-c", _HANGING_TEARDOWN, str(run_code)]), env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    expected = -TEARDOWN_CUT_SHORT_SIGNAL if run_code == 0 else 1       # (unshare and sh exec the process)
+    assert p.returncode == expected, (p.returncode, p.stderr[-3000:])
+    assert "Timeout" in p.stderr and "stuck_in_the_teardown" in p.stderr, p.stderr[-3000:]
+
+
+def test_the_launcher_counts_a_cut_short_teardown_as_a_clean_exit_and_warns(capsys):
+    """A node killed by ``TEARDOWN_CUT_SHORT_SIGNAL`` (its run ended cleanly, then its teardown hung) counts
+    as exit code 0 for the launcher, with one warning naming it; every other code is passed on unchanged."""
+    from railmr_bringup.launcher import Launcher
+    from railmr_msgs_py.node_runtime import TEARDOWN_CUT_SHORT_SIGNAL
+
+    class Proc:
+        pid = 4242
+    launcher = Launcher(cfg=None)
+    assert launcher._clean_exit("mr_damper", Proc, -TEARDOWN_CUT_SHORT_SIGNAL) == 0
+    assert launcher._clean_exit("mr_damper", Proc, -TEARDOWN_CUT_SHORT_SIGNAL) == 0
+    for rc in (0, 1, 2, -signal.SIGKILL, -signal.SIGSEGV):
+        assert launcher._clean_exit("plant", Proc, rc) == rc
+    assert launcher.teardown_cut_short == ["mr_damper"]
+    err = capsys.readouterr().err
+    assert err.count("teardown (DDS) did not finish") == 1 and "'mr_damper' (pid 4242)" in err, err

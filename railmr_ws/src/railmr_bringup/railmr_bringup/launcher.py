@@ -55,7 +55,14 @@ from std_msgs.msg import String
 from railmr_msgs_py import topics as T
 from railmr_msgs_py.errors import RailmrUserError
 from railmr_msgs_py.faults import REALTIME_ONLY_KINDS, load_fault_script
-from railmr_msgs_py.node_runtime import ACTIVATE_LINE, STANDBY_ENV, register_stack_dump, set_ros_defaults
+from railmr_msgs_py.node_runtime import (
+    ACTIVATE_LINE,
+    STANDBY_ENV,
+    TEARDOWN_CUT_SHORT_SIGNAL,
+    TEARDOWN_LIMIT_S,
+    register_stack_dump,
+    set_ros_defaults,
+)
 from railmr_msgs_py.reliability import EXIT_DIVERGED
 
 from .launch_config import LaunchConfig, default_roles, validate
@@ -160,6 +167,7 @@ class Launcher:
         self.diagnostics: dict[str, dict] = {}
         self.diag_messages: dict[str, tuple[int, str]] = {}   # role -> (level, message)
         self.restarts: list = []
+        self.teardown_cut_short: list[str] = []   # nodes whose teardown was cut short after a clean run
         self.standbys: dict[str, subprocess.Popen] = {}   # role -> its warm standby (restart_nodes)
         self.tmpdir = None
         self.result_file = None
@@ -295,6 +303,7 @@ class Launcher:
                     rc = proc.poll()
                     if rc is None:
                         continue
+                    rc = self._clean_exit(name, proc, rc)
                     if has_plant and rc == 0 and self._is_plant(name):
                         outcome = LaunchOutcome(0, True, "run finished")
                     elif self._is_plant(name) and rc == EXIT_DIVERGED:
@@ -350,6 +359,8 @@ class Launcher:
             if self.restarts:
                 outcome.message += f" ({len(self.restarts)} node restart(s): " + ", ".join(
                     f"{r} {how}" for r, _, how, _ in self.restarts) + ")"
+            if self.teardown_cut_short:
+                outcome.message += f" (teardown cut short: {', '.join(self.teardown_cut_short)})"
             outcome.result_file = self.result_file if outcome.finished else None
             return outcome
         finally:
@@ -515,9 +526,23 @@ class Launcher:
                 time.sleep(0.02)
         for name, p in self.procs.items():
             rc = p.poll()
+            if rc is not None and name not in already:
+                rc = self._clean_exit(name, p, rc)
             if name not in already and rc not in (0, None) and not any(f"'{name}'" in b for b in bad):
                 bad.append(f"node '{name}' exited with {_describe_rc(rc)} while stopping")
         return bad
+
+    def _clean_exit(self, name: str, proc, rc: int) -> int:
+        """``rc``, with a node whose run ended cleanly but whose teardown was cut short (killed by
+        :data:`~railmr_msgs_py.node_runtime.TEARDOWN_CUT_SHORT_SIGNAL`, its stacks on stderr) counted as 0
+        and reported once as a warning: its results were complete before the middleware hung on the way out."""
+        if rc != -TEARDOWN_CUT_SHORT_SIGNAL:
+            return rc
+        if name not in self.teardown_cut_short:
+            self.teardown_cut_short.append(name)
+            _log(f"warning: node '{name}' (pid {proc.pid}) ended its run cleanly, then its teardown (DDS) "
+                 f"did not finish within {TEARDOWN_LIMIT_S:g} s and was cut short (its stacks are above)")
+        return 0
 
     def cleanup(self) -> None:
         if self.tmpdir:

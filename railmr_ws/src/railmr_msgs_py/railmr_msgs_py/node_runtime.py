@@ -723,6 +723,30 @@ def await_activation(stream=None) -> bool:
 
 #: longest a node's teardown (destroy the nodes, rclpy shutdown) may take before it is cut short
 TEARDOWN_LIMIT_S = 5.0
+#: how a process whose run ended cleanly (exit code 0) ends when its teardown is cut short: killed by this
+#: signal (its default action), so that the launcher can tell "results complete, the middleware hung on the
+#: way out" from a failure. Seen in CI: the DDS participant deletion in rclpy's ``destroy_node``
+#: (``destroy_when_not_in_use``) not returning within 5 s after a finished run.
+TEARDOWN_CUT_SHORT_SIGNAL = signal.SIGALRM
+
+
+def _arm_teardown_limit(run_code: int) -> None:
+    """Bound the teardown that follows a run by :data:`TEARDOWN_LIMIT_S`: at the limit ``faulthandler``
+    prints every thread's stack (it works while the main thread is stuck in C, holding the GIL). After a
+    run that ended with a failure code the process then exits 1 (that failure is reported anyway); after
+    a clean run it is killed by :data:`TEARDOWN_CUT_SHORT_SIGNAL` a moment later, which the launcher reports
+    as a warning, not as a failed run."""
+    if run_code != 0:
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
+        return
+    faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=False)
+    signal.signal(TEARDOWN_CUT_SHORT_SIGNAL, signal.SIG_DFL)
+    signal.setitimer(signal.ITIMER_REAL, TEARDOWN_LIMIT_S + 0.2)
+
+
+def _disarm_teardown_limit() -> None:
+    faulthandler.cancel_dump_traceback_later()
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
 
 
 def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str = "railmr",
@@ -739,11 +763,9 @@ def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str
         os.environ.pop(STANDBY_ENV)
         if not await_activation():
             return 0
-    # a teardown that hangs longer than TEARDOWN_LIMIT_S prints the stacks and exits (seen once: a
-    # node not stopping within 11 s of SIGINT at the end of a run; where it was stuck was not captured)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
-    code = 0
+    code = 1                                 # until the run has ended with its own code
     set_local_bus(LocalBus(local_roles) if len(local_roles) > 1 else None)
     early_realtime_priority(argv, local_roles)
     try:
@@ -758,11 +780,11 @@ def main(factories: Iterable[Callable], argv: list[str] | None = None, name: str
         spin(nodes)
         code = max((n.exit_code for n in nodes), default=0)
     finally:
-        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
+        _arm_teardown_limit(code)
         for n in nodes:
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
         set_local_bus(None)
-        faulthandler.cancel_dump_traceback_later()
+        _disarm_teardown_limit()
     return code
