@@ -87,7 +87,9 @@ def main(argv=None) -> int:
         cmd += ["--params", args.params]
     if args.compose:
         cmd.append("--compose")
+    from railmr_msgs_py.process import PipeReader
     launch = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    launch_log = PipeReader(launch.stderr)                # read while it runs: a full pipe would stop the nodes
 
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -107,13 +109,23 @@ def main(argv=None) -> int:
     # the vehicle speed of every sample (a speed-scheduled chain takes it as an input, issue 14)
     speed_pub = node.create_publisher(T.VEHICLE_SPEED.msg, T.VEHICLE_SPEED.name, qos)
     speed_enc = SpeedEncoder(T.VEHICLE_SPEED.frame_id)
-    commands: dict[int, np.ndarray] = {}
-    arrival: dict[int, int] = {}
+    # the commands by step, preallocated: a DAQ loop must not allocate as it goes. (They were dicts keyed by stamp:
+    # each dict's resize at 2/3 of its table, 349,525 entries, stalled the bench 37 ms at the same step of every
+    # 600 s run; the commands of the catch-up burst after it came late, the bench held its current 21 steps,
+    # and the controller side's monitor took the force it had not expected for a jump on one accelerometer.)
+    n_steps = plant.n_steps
+    command_current = np.zeros((n_steps, 2))
+    arrival = np.zeros(n_steps, dtype=np.int64)          # monotonic ns of the command stamped at that step; 0: none
+    stream_t0 = [None]                                   # the stamp of step 0, set when the stream starts
 
     def on_current(data: bytes) -> None:
         ns, cur = decode_current(data)
-        commands[ns] = cur
-        arrival[ns] = time.monotonic_ns()
+        if stream_t0[0] is None:
+            return
+        k, off = divmod(ns - stream_t0[0], dt_ns)
+        if off == 0 and 0 <= k < n_steps:
+            command_current[k] = cur
+            arrival[k] = time.monotonic_ns()
     sub = node.create_subscription(T.CURRENT_COMMAND.msg, T.CURRENT_COMMAND.name, on_current, qos, raw=True)
     # the controller side's own view (its /diagnostics): the sensor monitor's events and the watchdogs' trips
     from diagnostic_msgs.msg import DiagnosticArray
@@ -144,11 +156,14 @@ def main(argv=None) -> int:
         sent_mono = np.zeros(n, dtype=np.int64)
         stamps = np.zeros(n, dtype=np.int64)
         late = held = 0
-        lateness = []
+        lateness = np.zeros(n)
         current = np.full(2, params.damper.current_min_a)
         acc_rec = np.zeros((n, 17))
         t0_ros = (node.get_clock().now().nanoseconds // dt_ns + 5) * dt_ns
         t0_mono = time.monotonic_ns() + 5 * dt_ns
+        stream_t0[0] = t0_ros
+        late_steps: list = []                             # steps whose command had not come (held instead)
+        slow_ticks: list = []                             # the bench's own ticks more than 2 ms late
         for k in range(n):
             tick = t0_mono + k * dt_ns
             while True:                                   # wait for the tick, serving DDS meanwhile
@@ -156,7 +171,9 @@ def main(argv=None) -> int:
                 if now >= tick:
                     break
                 ex.spin_once(timeout_sec=max(tick - now - 200_000, 0) * 1e-9)
-            lateness.append((time.monotonic_ns() - tick) * 1e-9)
+            lateness[k] = (time.monotonic_ns() - tick) * 1e-9
+            if lateness[k] > 2e-3:
+                slow_ticks.append((k, round(lateness[k] * 1e3, 2)))
             out = plant.outputs()
             ns = t0_ros + k * dt_ns
             for i in range(4):
@@ -165,14 +182,17 @@ def main(argv=None) -> int:
             sent_mono[k], stamps[k] = time.monotonic_ns(), ns
             acc_rec[k] = out.accelerations
             if k >= act_lag:                             # the command that acts at this step
-                c = commands.get(stamps[k - act_lag])
-                if c is None:
+                if not arrival[k - act_lag]:
                     late += 1 if k >= n_in else 0
+                    late_steps.append(k)
                     held += 1
                 else:
-                    current = c
+                    current = command_current[k - act_lag]
             force = dampers.step(out.piston_displacement_m, out.piston_velocity_m_s, current)
             plant.step(force)
+        # where the stream was not clean (the first 2,000 / 500): to set beside the monitor's events' times
+        result["late_command_steps"] = late_steps[:2000]
+        result["bench_slow_ticks"] = [(k, ms) for k, ms in slow_ticks[:500]]
         end = time.monotonic() + 0.5
         at_end = {k: dict(v) for k, v in diagnostics.items()}     # before the watchdogs see the stream stop
         while time.monotonic() < end:
@@ -185,20 +205,21 @@ def main(argv=None) -> int:
                              "failsafe_commands": int(dc.get("failsafe_commands", 0) or 0)}
         result["controller_side_diagnostics"] = at_end
         meas = slice(n_in, n)
-        lat = [(arrival[s] - sent_mono[k]) * 1e-9 for k, s in enumerate(stamps) if s in arrival and k >= n_in]
-        answered_in_time = sum(1 for k in range(n_in, n - act_lag) if stamps[k] in arrival
-                               and arrival[stamps[k]] <= t0_mono + (k + act_lag) * dt_ns)
+        got = arrival > 0
+        lat = (arrival[n_in:][got[n_in:]] - sent_mono[n_in:][got[n_in:]]) * 1e-9
+        ks = np.arange(n_in, n - act_lag)
+        answered_in_time = int(np.sum(got[ks] & (arrival[ks] <= t0_mono + (ks + act_lag) * dt_ns)))
         passive = run(params.plant, build_chain("passive", params), seed=args.seed).accelerations[meas]
         engine = run(params.plant, build_chain(args.controller, params), seed=args.seed).accelerations[meas]
         rms = np.sqrt(np.mean(acc_rec[meas] ** 2, axis=0))
         rms_p = np.sqrt(np.mean(passive ** 2, axis=0))
         rms_e = np.sqrt(np.mean(engine ** 2, axis=0))
         result["engine_reduction_pct"] = (100 * (rms_p[:3] - rms_e[:3]) / rms_p[:3]).tolist()
-        result.update(ok=True, samples=int(n - n_in), commands=int(sum(1 for s in stamps[meas] if s in arrival)),
+        result.update(ok=True, samples=int(n - n_in), commands=int(got[meas].sum()),
                       answered_in_time_fraction=answered_in_time / max(n - n_in - act_lag, 1),
                       commands_late=int(late), latency=_percentiles(lat), tick_lateness=_percentiles(lateness[n_in:]),
                       run_in_tick_lateness=_percentiles(lateness[:n_in]),
-                      first_ticks_lateness_ms=[round(x * 1e3, 3) for x in lateness[:10]],
+                      first_ticks_lateness_ms=[round(float(x) * 1e3, 3) for x in lateness[:10]],
                       carbody_rms=rms[:3].tolist(), passive_carbody_rms=rms_p[:3].tolist(),
                       reduction_pct=(100 * (rms_p[:3] - rms[:3]) / rms_p[:3]).tolist())
     except RuntimeError as exc:
@@ -210,11 +231,11 @@ def main(argv=None) -> int:
         if launch.poll() is None:
             launch.send_signal(signal.SIGINT)
         try:
-            _, err = launch.communicate(timeout=30)
+            launch.wait(timeout=30)
         except subprocess.TimeoutExpired:
             launch.kill()
-            _, err = launch.communicate()
-        result["launch_rc"], result["launch_stderr"] = launch.returncode, err[-4000:]
+            launch.wait()
+        result["launch_rc"], result["launch_stderr"] = launch.returncode, launch_log.text()[-4000:]
         with open(args.out, "w") as fh:
             json.dump(result, fh, indent=1)
     return 0 if result["ok"] else 1

@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     launch = subprocess.Popen([args.railmr, "launch", "--params", args.params, "--controller", args.controller,
                                "--mode", "realtime", "--nodes", CONTROLLER_SIDE, "--quiet-nodes", "--ready-timeout", "120"],
                               stderr=subprocess.PIPE, text=True)
+    from railmr_msgs_py.process import PipeReader
+    launch_log = PipeReader(launch.stderr)          # read while it runs: a full pipe would stop the nodes
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -106,11 +108,11 @@ def main(argv=None) -> int:
         if launch.poll() is None:
             launch.send_signal(signal.SIGINT)
         try:
-            _, err = launch.communicate(timeout=30)
+            launch.wait(timeout=30)
         except subprocess.TimeoutExpired:
             launch.kill()
-            _, err = launch.communicate()
-        result["launch_rc"], result["launch_stderr"] = launch.returncode, err
+            launch.wait()
+        result["launch_rc"], result["launch_stderr"] = launch.returncode, launch_log.text()
         with open(args.out, "w") as fh:
             json.dump(result, fh)
     return 0 if result["ok"] else 1

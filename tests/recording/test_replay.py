@@ -18,7 +18,7 @@ def test_open_loop_replay_reproduces_current_commands(graph_bags, tmp_path, shm_
     env = ros_env(DOMAIN)
     nodes = subprocess.Popen([exe("railmr"), "launch", "--quiet-nodes", "--nodes", "system_controller,damper_controller",
                               "--controller", "test-linear", "--set", "simulation.warmup_s:=0.1"],
-                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)   # (an unread pipe would fill)
     try:
         out = tmp_path / "replay.json"
         r = subprocess.run([exe("railmr"), "replay", str(bag), "--open-loop", "--json", str(out)], env=env,

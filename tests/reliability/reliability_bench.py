@@ -26,6 +26,8 @@ import sys
 import time
 from pathlib import Path
 
+from railmr_msgs_py.process import PipeReader
+
 VENV_BIN = Path(sys.executable).parent
 
 
@@ -85,18 +87,20 @@ def _start_node(script, params, controller, role, mode="realtime"):
            "-p", f"graph.controller:={controller}", "-p", f"graph.mode:={mode}",
            "-p", f"graph.roles:=[{role}]", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}",
            "-p", "graph.diagnostics_period_s:=0.2"]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc.log = PipeReader(proc.stderr)       # read while it runs: a node whose pipe is full stops in write()
+    return proc
 
 
 def _stop(proc) -> tuple[int, str]:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
-        _, err = proc.communicate(timeout=20)
+        proc.wait(timeout=20)
     except subprocess.TimeoutExpired:
         proc.kill()
-        _, err = proc.communicate()
-    return proc.returncode, err
+        proc.wait()
+    return proc.returncode, proc.log.text()
 
 
 
@@ -359,18 +363,21 @@ def main():
     launch = None
     if args.scenario == "fuzz" and args.launch:
         launch = subprocess.Popen(args.launch, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        # read while the fuzz runs: its garbage makes the nodes log, and a launcher or node whose stderr pipe
+        # is full stops in write() (likely the CI hang once seen here: the launcher silent for 120 s)
+        launch_log = PipeReader(launch.stderr)
     res = globals()[args.scenario](args)
     if launch is not None:
         try:
-            _, err = launch.communicate(timeout=120)
+            launch.wait(timeout=120)
         except subprocess.TimeoutExpired:
             # where it hangs (once in CI the launcher said nothing for 120 s after the plant's "run finished"):
             # the launcher and its nodes print their stacks (SIGUSR1, faulthandler) before they are killed
             _request_stacks(launch.pid)
             time.sleep(2.0)
             launch.kill()
-            _, err = launch.communicate()
-        res["launch_rc"], res["launch_stderr"] = launch.returncode, err
+            launch.wait()
+        res["launch_rc"], res["launch_stderr"] = launch.returncode, launch_log.text()
     Path(args.out).write_text(json.dumps(res))
     return 0 if res.get("ok") else 1
 

@@ -146,6 +146,23 @@ def test_gap_collector_hands_out_every_stamp_in_order():
     assert c.put(11, 2, "v11") == [(11, ["a", "b", "v11"])]
 
 
+def test_gap_collector_a_speed_stream_whose_first_delivery_is_late_is_waited_for_after():
+    """Real time: a stream's delivery that comes after its stamp was handed out (late, dropped) still tells the
+    collector the stream is alive, so the next stamps wait for it (a speed: up to ``release_ns``). Before, a late
+    delivery did not count: a speed stream whose deliveries had all come late counted as never delivered, no
+    stamp waited for it, and each of its messages came late in turn. Seen on the streaming bench
+    (``bench/hil_stream.py``, composed, 15 s): from the start on the speed of every sample given up (16,999 of
+    ~17,000), the speed WARN flapping with every sample; with this, 1 (the first)."""
+    c = GapCollector(3, gap_ns=40, pacing=2, release_ns=5)
+    assert c.put(1, 0, "a1") == [] and c.put(1, 1, "b1") == [(1, ["a1", "b1", None])]   # never delivered yet
+    assert c.put(1, 2, "v1") == [] and c.late == 1                     # its first message: late, dropped
+    # each speed comes just after its accelerometers: stamp 2 on waits for its speed
+    for k in (2, 3, 4):
+        assert c.put(k, 0, f"a{k}") == [] and c.put(k, 1, f"b{k}") == []
+        assert c.put(k, 2, f"v{k}") == [(k, [f"a{k}", f"b{k}", f"v{k}"])]
+    assert c.late == 1
+
+
 @pytest.mark.parametrize("hold", [False, True])
 def test_gap_collector_waits_for_a_silent_stream_once_in_real_time(hold):
     """A stream silent for many samples: without ``hold_given_up`` (lock-step) every stamp of the outage waits the

@@ -460,13 +460,40 @@ class GraphNode(Node):
             return StampCollector(n)
         return StampCollector(n, optional_slot=slot, release_ns=self.reliability.speed_gap_samples * dt_ns)
 
+    def _log_state(self, level: str, text: str) -> None:
+        """Log a state change (``level``: the logger method), unless the same line was logged less than
+        :data:`STATE_LOG_REPEAT_S` ago (counted ``log_lines_suppressed``; /diagnostics has every change). A
+        state that flaps with every sample (a speed message late now and then at the stream's start: WARN,
+        cleared, WARN, ...) would otherwise write two lines per sample to stderr, and a node whose stderr is a
+        pipe nobody reads stops in ``write()`` once its 64 KiB are full (seen: railmr_msgs_py.process.PipeReader)."""
+        logged = self.__dict__.setdefault("_state_logged", {})
+        now = time.monotonic()
+        key = (level, text)
+        last = logged.get(key)
+        if last is not None and now - last < STATE_LOG_REPEAT_S:
+            self.count("log_lines_suppressed")
+            return
+        if len(logged) > 256:
+            logged.clear()
+        logged[key] = now
+        # one call per severity, each from its own line: rclpy keys a log call's context by its call site and
+        # raises ValueError when one site logs at two severities ("Logger severity cannot be changed between
+        # calls"), which a raw subscription's guard would then count as a malformed message
+        if level == "error":
+            self.get_logger().error(text)
+        elif level == "warning":
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+
     def set_fault(self, text: str) -> None:
-        """Enter (text) or leave ('') the fault state; the change goes to /diagnostics at once."""
+        """Enter (text) or leave ('') the fault state; the change goes to /diagnostics at once (and to the log,
+        the same line at most once per :data:`STATE_LOG_REPEAT_S`)."""
         if text != self.fault:
             if text:
-                self.get_logger().error(text)
+                self._log_state("error", text)
             else:
-                self.get_logger().info(f"recovered from: {self.fault}")
+                self._log_state("info", f"recovered from: {self.fault}")
             self.fault = text
             self.publish_diagnostics()
 
@@ -475,9 +502,9 @@ class GraphNode(Node):
         if text != self.warning:
             changed = bool(text) != bool(self.warning)
             if text and changed:
-                self.get_logger().warning(text)
+                self._log_state("warning", text)
             elif not text:
-                self.get_logger().info(f"cleared: {self.warning}")
+                self._log_state("info", f"cleared: {self.warning}")
             self.warning = text
             if changed:
                 self.publish_diagnostics()
@@ -720,6 +747,9 @@ def await_activation(stream=None) -> bool:
         if line.strip() == ACTIVATE_LINE:
             return True
 
+
+#: a node's state-change log line (WARN / ERROR entered or left) repeated within this long is not logged again
+STATE_LOG_REPEAT_S = 1.0
 
 #: longest a node's teardown (destroy the nodes, rclpy shutdown) may take before it is cut short
 TEARDOWN_LIMIT_S = 5.0

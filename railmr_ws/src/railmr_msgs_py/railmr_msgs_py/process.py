@@ -22,11 +22,18 @@
   (glibc's ``M_MMAP_THRESHOLD``; what ``MALLOC_MMAP_THRESHOLD_`` sets) keeps large blocks on mmap,
   returned when freed: the same run stayed flat (297-301 MB over 110 s). Allocation policy only: no
   number changes.
+* :class:`PipeReader`: for a tool that starts a graph (a bench, a test driver) with its stderr on a pipe:
+  reads the pipe while the child runs. A child whose pipe is not read blocks in ``write()`` once the pipe's
+  64 KiB are full, and with it the loop of whichever node logged: seen in ``bench/hil_stream.py``, whose
+  controller side stopped 212 ms into the stream in about half of the runs (the speed warnings of its first
+  samples filled the pipe the bench read only at the end).
 """
 from __future__ import annotations
 
 import ctypes
 import os
+import threading
+from collections import deque
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
@@ -61,3 +68,31 @@ def fix_malloc_mmap_threshold(nbytes: int = 1 << 20) -> bool:
         return bool(libc.mallopt(_M_MMAP_THRESHOLD, int(nbytes)))
     except (OSError, AttributeError):
         return False
+
+
+class PipeReader:
+    """Reads ``stream`` (a child's ``stderr=subprocess.PIPE``, text mode) line by line in a daemon thread, so
+    the child never blocks on a full pipe; keeps the last ``keep_chars`` characters. Use :meth:`text` after
+    the child has ended (instead of ``communicate()``: one reader per pipe)."""
+
+    def __init__(self, stream, keep_chars: int = 4_000_000):
+        self._lines: deque[str] = deque()
+        self._chars, self._keep = 0, int(keep_chars)
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            with self._lock:
+                self._lines.append(line)
+                self._chars += len(line)
+                while self._chars > self._keep and len(self._lines) > 1:
+                    self._chars -= len(self._lines.popleft())
+
+    def text(self, timeout_s: float = 10.0) -> str:
+        """What was read (the end of it, at most ``keep_chars``); waits up to ``timeout_s`` for the end of
+        the stream."""
+        self._thread.join(timeout_s)
+        with self._lock:
+            return "".join(self._lines)

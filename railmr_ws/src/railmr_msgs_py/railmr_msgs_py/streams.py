@@ -124,6 +124,10 @@ class GapCollector:
 
     def put(self, ns: int, slot: int, value) -> list:
         self.given_up[slot] = False         # it delivers (even late): the next stamps wait for it again
+        if self.last[slot] is None or ns > self.last[slot]:
+            self.last[slot] = ns            # (also when late: else a stream whose first delivery came late
+            #                                 would count as never delivered, and with release_ns no stamp would
+            #                                 wait for it again: seen, the speed of every sample given up)
         if self.done_ns is not None and ns <= self.done_ns:
             self.late += 1
             return []
@@ -131,8 +135,6 @@ class GapCollector:
         if vals is None:
             vals = self.pending[ns] = [None] * self.n
         vals[slot] = value
-        if self.last[slot] is None or ns > self.last[slot]:
-            self.last[slot] = ns
         newest = max((x for x in self.last[:self.pacing] if x is not None), default=None)
         if newest is None:
             return []
