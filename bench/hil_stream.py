@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     from railmr_loop.engine import run
     from railmr_loop.kernels.components import warm_up
     from railmr_loop.params import load_params
-    from railmr_msgs_py.process import limit_blas_threads
+    from railmr_msgs_py.process import PipeReader, limit_blas_threads
     from railmr_plant.plant import Plant
     limit_blas_threads()
     overrides = {"simulation.seed": args.seed, "loop.actuation_delay_at": args.delay_at,
@@ -87,7 +87,6 @@ def main(argv=None) -> int:
         cmd += ["--params", args.params]
     if args.compose:
         cmd.append("--compose")
-    from railmr_msgs_py.process import PipeReader
     launch = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
     launch_log = PipeReader(launch.stderr)                # read while it runs: a full pipe would stop the nodes
 
@@ -151,11 +150,10 @@ def main(argv=None) -> int:
         if fifo:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
         result["bench_fifo"] = fifo
-        n = plant.n_steps
+        n = n_steps
         n_in = int(round(args.run_in / params.control_period_s))
         sent_mono = np.zeros(n, dtype=np.int64)
-        stamps = np.zeros(n, dtype=np.int64)
-        late = held = 0
+        late = 0
         lateness = np.zeros(n)
         current = np.full(2, params.damper.current_min_a)
         acc_rec = np.zeros((n, 17))
@@ -179,20 +177,19 @@ def main(argv=None) -> int:
             for i in range(4):
                 pubs[i].publish(encoders[i].encode(ns, float(out.accelerometers[i])))
             speed_pub.publish(speed_enc.encode(ns, plant.speed_m_s))
-            sent_mono[k], stamps[k] = time.monotonic_ns(), ns
+            sent_mono[k] = time.monotonic_ns()
             acc_rec[k] = out.accelerations
             if k >= act_lag:                             # the command that acts at this step
                 if not arrival[k - act_lag]:
                     late += 1 if k >= n_in else 0
                     late_steps.append(k)
-                    held += 1
                 else:
                     current = command_current[k - act_lag]
             force = dampers.step(out.piston_displacement_m, out.piston_velocity_m_s, current)
             plant.step(force)
         # where the stream was not clean (the first 2,000 / 500): to set beside the monitor's events' times
         result["late_command_steps"] = late_steps[:2000]
-        result["bench_slow_ticks"] = [(k, ms) for k, ms in slow_ticks[:500]]
+        result["bench_slow_ticks"] = slow_ticks[:500]
         end = time.monotonic() + 0.5
         at_end = {k: dict(v) for k, v in diagnostics.items()}     # before the watchdogs see the stream stop
         while time.monotonic() < end:

@@ -24,7 +24,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -74,6 +73,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from railmr_bringup import bag as B
     from railmr_msgs_py import topics as T
+    from railmr_msgs_py.process import PipeReader
 
     tmp = Path(tempfile.mkdtemp(prefix="railmr_soak_"))
     bag = Path(args.keep_bag) if args.keep_bag else tmp / "bag"
@@ -98,9 +98,7 @@ def main(argv=None) -> int:
     rss: dict[int, list] = {}
     cpu_seen: dict[int, tuple] = {}      # pid -> ((t, cpu s) first seen, (t, cpu s) last seen)
     names: dict[int, str] = {}
-    stderr_lines: list[str] = []
-    reader = threading.Thread(target=lambda: stderr_lines.extend(iter(p.stderr.readline, "")), daemon=True)
-    reader.start()
+    launch_log = PipeReader(p.stderr)
     try:
         next_sample = time.monotonic()
         while p.poll() is None:
@@ -121,7 +119,6 @@ def main(argv=None) -> int:
                     if cpu is not None:
                         cpu_seen[pid] = (cpu_seen[pid][0] if pid in cpu_seen else (now, cpu), (now, cpu))
             time.sleep(0.2)
-        reader.join(10)
     finally:
         if p.poll() is None:
             p.kill()
@@ -131,7 +128,7 @@ def main(argv=None) -> int:
                 controller_side.wait(30)
             except subprocess.TimeoutExpired:
                 controller_side.kill()
-    err = "".join(stderr_lines)
+    err = launch_log.text()
     result: dict = {"controller": args.controller, "compose": args.compose, "split": args.split, "seconds": args.seconds,
                     "set": list(args.set),
                     "launch_rc": p.returncode, "wall_s": time.monotonic() - t_start}

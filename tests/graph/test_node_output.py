@@ -26,6 +26,7 @@ class _Node:
 
     def __init__(self):
         self.counters = {}
+        self._state_logged = {}
         self.logger = _Logger()
 
     def get_logger(self):

@@ -298,6 +298,7 @@ class GraphNode(Node):
         self.done = False
         self.exit_code = 0
         self.counters: dict[str, int] = {}
+        self._state_logged: dict[tuple[str, str], float] = {}   # (severity, line) -> when last logged
         self._inputs: list = []
         self._outputs: list = []
         self._ready_sent = False
@@ -466,7 +467,7 @@ class GraphNode(Node):
         state that flaps with every sample (a speed message late now and then at the stream's start: WARN,
         cleared, WARN, ...) would otherwise write two lines per sample to stderr, and a node whose stderr is a
         pipe nobody reads stops in ``write()`` once its 64 KiB are full (seen: railmr_msgs_py.process.PipeReader)."""
-        logged = self.__dict__.setdefault("_state_logged", {})
+        logged = self._state_logged
         now = time.monotonic()
         key = (level, text)
         last = logged.get(key)
