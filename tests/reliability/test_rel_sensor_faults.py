@@ -182,6 +182,20 @@ def test_gap_collector_waits_for_a_silent_stream_once_in_real_time(hold):
     assert c.put(10, 1, "b10") == [(10, ["a10", "b10"])]
 
 
+def test_gap_collector_an_optional_stream_is_waited_for_only_once_it_has_delivered():
+    """The coil currents (issue 16): a bench without current feedback never sends them, and no sample waits;
+    once the stream has delivered, lock-step waits for it like for any other."""
+    c = GapCollector(2, gap_ns=3, pacing=1, optional=(1,))
+    assert c.put(0, 0, "a0") == [(0, ["a0", None])]                 # never delivered: not waited for
+    assert c.put(2, 1, "c2") == []                                  # (a report for a later sample)
+    assert c.put(1, 0, "a1") == [(1, ["a1", None])]                 # it skipped 1 (delivered 2: in order)
+    assert c.put(2, 0, "a2") == [(2, ["a2", "c2"])]
+    assert c.put(3, 0, "a3") == []                                  # delivered once: waited for now
+    assert c.put(3, 1, "c3") == [(3, ["a3", "c3"])]
+    assert c.put(4, 0, "a4") == [] and c.put(5, 0, "a5") == [] and c.put(6, 0, "a6") == []
+    assert c.put(7, 0, "a7")[0] == (4, ["a4", None])                # ...until the gap, as the others
+
+
 # ------------------------------------------------------------------ each fault: detection, reaction, recovery
 
 def test_no_fault_run_identical_to_the_engine(setup):
@@ -345,6 +359,33 @@ def test_hinf_sensor_fault_detected_excluded_and_recovered(setup_hinf, kind, tar
     assert_valid_currents(res)
 
 
+@pytest.mark.parametrize("chain_name", ["hinf-unscheduled", "hinf"])
+@pytest.mark.parametrize("kind,target,value", [("coil_open", "damper_front", None), ("driver_lag", "damper_rear", 0.05)])
+def test_damper_fault_with_coil_feedback_blames_no_sensor(setup, setup_hinf, chain_name, kind, target, value):
+    """Coil feedback (reliability.coil_feedback): the observers' damper model takes the coil current the drivers
+    report where it is off the modelled one, so a damper fault is named by the coil-current check and no
+    accelerometer is blamed for the force it changes (no sensor left out, no fail-safe); without the feedback
+    the sensors of that end are flagged (the behaviour before)."""
+    from railmr_loop.chains import build_chain
+    from railmr_loop.fault_tolerance import run_with_faults
+    from railmr_loop.params import load_params
+    p, chain = setup if chain_name == "hinf-unscheduled" else setup_hinf
+    script = F.fault_script_from({"seed": 5, "faults": [fault(kind, target, value)]})
+    res, log = run_with_faults(p, chain, script, seed=4)
+    coil = [e for e in log["coil_events"] if e[2] != "recovered"]
+    assert [e[1] for e in coil] == [target] and T0 <= coil[0][0] <= T0 + 0.3, log["coil_events"]
+    assert log["events"] == [] and not log["failsafe"].any() and not log["excluded"].any()
+    assert log["coil_reports_used"] > 0.5 * D * 1000                     # the model followed the reports
+    assert_valid_currents(res)
+    off = load_params(None, {"simulation.duration_s": p.plant.simulation.duration_s, "simulation.warmup_s": 0.01,
+                             "simulation.seed": 4, "reliability.coil_feedback": False})
+    res_off, log_off = run_with_faults(off, build_chain(chain_name, off), script, seed=4)
+    end = target.split("_")[1]
+    assert log_off["coil_reports_used"] == 0
+    assert {s for t, s, w in log_off["events"] if w != "recovered"} & {f"carbody_{end}", f"bogie_{end}"}, \
+        log_off["events"]
+
+
 @pytest.mark.parametrize("target,value", [("bogie_front", 0.1), ("bogie_rear", 0.1), ("bogie_front", 0.2)])
 def test_hinf_real_time_jump_rule_finds_small_bogie_biases_as_isolated_jumps(setup_hinf, target, value):
     """Real time judges the 12-sd jump over 2 samples (late forces give one-sample spikes); a bias step of
@@ -422,6 +463,10 @@ def test_lockstep_graph_faults_equal_the_engine_and_are_reported(ros_env, tmp_pa
     eng = [e for e in log["coil_events"] if e[1] == "damper_front"]
     assert len(eng) == 1 and "no coil current" in eng[0][2]
     assert abs(t_graph - eng[0][0]) < 1.5e-3 and 0.6 <= t_graph < 0.65      # t from the first sample, both
+    # coil feedback: the system controller's observers took the MR damper's reports for the open coil's periods,
+    # as many as the engine's (the reports are collected with their sample: the numbers equal above)
+    assert int(last["coil_reports_used"]) == log["coil_reports_used"] > 100, (last["coil_reports_used"], log)
+    assert int(last["coil_reports"]) > 900
 
 
 def test_all_sensors_lost_fail_safe_observer_reset_and_back():

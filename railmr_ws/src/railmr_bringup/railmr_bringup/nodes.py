@@ -93,7 +93,8 @@ def system_controller_setup(mapping: dict, settings: GraphSettings) -> SystemCon
     controller = monitored(chain, params) or chain.system_controller
     return SystemControllerSetup(controller=controller, reliability=params.reliability,
                                  control_period_s=params.control_period_s,
-                                 speed_grid_m_s=_speed_grid(chain, params, T.SYSTEM_CONTROLLER))
+                                 speed_grid_m_s=_speed_grid(chain, params, T.SYSTEM_CONTROLLER),
+                                 sensing_delay_steps=chain.sensing_delay_steps)
 
 
 def damper_controller_setup(mapping: dict, settings: GraphSettings) -> DamperControllerSetup:

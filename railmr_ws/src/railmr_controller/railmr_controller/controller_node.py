@@ -16,6 +16,11 @@ train can change speed is replaced by the last plausible one for up to ``reliabi
 (issue 16, :meth:`railmr_msgs_py.node_runtime.GraphNode.admit_speed`: WARN), then the controller stays
 scheduled there (ERROR) while the damper controller commands the fail-safe current; a speed outside the
 design grid is used clamped to it (the schedule's ends) and counted (``speed_outside_schedule``).
+
+A monitored controller (issue 16) also takes the coil currents the drivers report (``/railmr/damper/coil_current``,
+``reliability.coil_feedback``): the report stamped ``t_m`` goes with the sample stamped ``t_(m + d_s)``, whose
+observer step models period ``m``'s damper force (:meth:`railmr_loop.fault_tolerance.MonitoredShapingController.
+report_coil_current`); optional (never awaited before its first delivery; in real time never awaited at all).
 """
 from __future__ import annotations
 
@@ -26,7 +31,7 @@ import numpy as np
 
 from railmr_msgs_py import reliability as R
 from railmr_msgs_py import topics as T
-from railmr_msgs_py.cdr import JointStateEncoder, decode_imu
+from railmr_msgs_py.cdr import JointStateEncoder, decode_current, decode_imu
 from railmr_msgs_py.convert import period_ns
 from railmr_msgs_py.node_runtime import GraphNode
 from railmr_msgs_py.streams import GapCollector, StampCollector
@@ -46,6 +51,9 @@ class SystemControllerSetup:
     control_period_s: float = 0.001
     #: the design speeds (m/s) of a speed-scheduled controller: it subscribes to /railmr/vehicle/speed
     speed_grid_m_s: tuple[float, ...] | None = None
+    #: loop.sensing_delay_s in periods (the coil feedback of a monitored controller: the report stamped
+    #: t_(k - d_s) goes with the sample stamped t_k)
+    sensing_delay_steps: int = 0
 
 
 class SystemControllerNode(GraphNode):
@@ -84,8 +92,18 @@ class SystemControllerNode(GraphNode):
             release = None if self.lockstep or not self.speed_grid else rel.speed_gap_samples * dt_ns
             # (in real time a sensor given up for the gap is not waited for again until it delivers: only the first
             # monitor_realtime_gap_samples of its outage are late)
-            self.collector = GapCollector(5 if self.speed_grid else 4, gap, pacing=4, release_ns=release,
-                                          hold_given_up=not self.lockstep)
+            # coil feedback (issue 16, reliability.coil_feedback): the coil currents the drivers report, as the
+            # next slot of the sample whose observer step models that period (the report stamped t_(k - d_s) with
+            # the sample stamped t_k: it comes d_s periods before that sample). Optional (a bench without current
+            # feedback: no sample waits for it); in real time never waited for (used if it came in time)
+            n_slots = 5 if self.speed_grid else 4
+            self.coil_slot = None
+            if getattr(self.controller, "coil_feedback", False) and self.setup.sensing_delay_steps > 0:
+                self.coil_slot, n_slots = n_slots, n_slots + 1
+                self.coil_shift_ns = self.setup.sensing_delay_steps * dt_ns
+            coil = () if self.coil_slot is None else (self.coil_slot,)
+            self.collector = GapCollector(n_slots, gap, pacing=4, release_ns=release, hold_given_up=not self.lockstep,
+                                          optional=coil, unawaited=() if self.lockstep else coil)
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)
@@ -105,6 +123,11 @@ class SystemControllerNode(GraphNode):
             self.require_input(self.create_subscription(T.VEHICLE_SPEED.msg, T.VEHICLE_SPEED.name,
                                                         self.guarded(self._on_speed), qos, raw=True))
             self.counters.update(speed_outside_schedule=0, speed_messages_missing=0)
+        if self.monitored and self.coil_slot is not None:     # optional input: not required for "ready"
+            self._coil_guard = self.stamp_guard()
+            self.create_subscription(T.COIL_CURRENT.msg, T.COIL_CURRENT.name, self.guarded(self._on_coil), qos,
+                                     raw=True)
+            self.counters.update(coil_reports=0, coil_reports_late=0)
 
     def _make_cb(self, i: int):
         guard = self._stamp_guards[i]
@@ -141,6 +164,8 @@ class SystemControllerNode(GraphNode):
                     if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)
+            if self.coil_slot is not None and vals[self.coil_slot] is not None:
+                self.controller.report_coil_current(vals[self.coil_slot])
             self._step_monitored(k, acc)
             self._note_speed_failsafe(speed)
 
@@ -209,6 +234,17 @@ class SystemControllerNode(GraphNode):
         if vals is not None:
             self._step(ns, np.array(vals[:4]), v)
 
+    def _on_coil(self, data: bytes) -> None:
+        ns, cur = decode_current(data)
+        if not self.admit(self._coil_guard, ns, cur, self.reliability.max_abs_current_a):
+            return
+        self.count("coil_reports")
+        key, done = ns + self.coil_shift_ns, self.collector.done_ns
+        if done is not None and key <= done:
+            self.count("coil_reports_late")      # its sample has been computed (real time: the MR damper behind)
+            return
+        self._put_monitored(key, self.coil_slot, cur)
+
     def _step(self, ns: int, acc: np.ndarray, speed: float | None = None) -> None:
         if speed is not None and math.isfinite(speed):     # (NaN: no plausible speed; the schedule stays)
             if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:
@@ -226,6 +262,7 @@ class SystemControllerNode(GraphNode):
 
     def status(self) -> dict:
         if self.monitored:
-            return {**super().status(), "late_samples": self.collector.late, **self.controller.monitor.status()}
+            return {**super().status(), "late_samples": self.collector.late,
+                    "coil_reports_used": self.controller.coil_reports_used, **self.controller.monitor.status()}
         return {**super().status(), "incomplete_samples_dropped": self.collector.dropped}
 

@@ -112,6 +112,11 @@ class MonitoredShapingController:
         self.monitor = SensorMonitor(MonitorSettings.from_reliability(rel), self.dt, sd_full, sds)
         self.monitor.fast = routine_step          # the routine period compiled (the same arithmetic)
         self.failsafe_current = np.full(2, float(rel.failsafe_current_a))
+        # coil feedback (reliability.coil_feedback): the replica's observer-timeline damper model takes the
+        # reported coil current where it differs from its own by more than the tolerance
+        self.coil_feedback = bool(rel.coil_feedback)
+        rep.cfg[K.C_COILTOL] = float(rel.coil_feedback_tolerance_a)
+        self.coil_reports_used = 0
         self.n_reset = max(int(round(rel.monitor_reset_s / self.dt)), 1)
         self.accel_limit = rel.max_abs_accel_m_s2
         self._key: tuple = ()
@@ -140,6 +145,7 @@ class MonitoredShapingController:
         self.monitor.reset()
         self.failsafe = False
         self._fs_run = 0
+        self.coil_reports_used = 0
 
     def _restart(self, why: str) -> None:
         """Reset the observer (and the whole controller state) and the monitor; fail-safe until re-armed."""
@@ -180,6 +186,15 @@ class MonitoredShapingController:
         set_speed(speed_m_s)
         if key != ():
             self._set_gain(key)                # the sensor stays excluded
+
+    def report_coil_current(self, current) -> None:
+        """The coil current the drivers report for the period this controller's observers model next: the
+        period whose force the *next* sample holds, i.e. the report stamped ``t_(k - d_s)`` before the sample
+        stamped ``t_k`` is stepped (``loop.sensing_delay_s`` = ``d_s`` periods; the report of a period comes when
+        its force acts). Call it before :meth:`step_sample`; without a report (a bench without current
+        feedback) the observers model the commanded current. Off with ``reliability.coil_feedback: false``."""
+        if self.coil_feedback:
+            self.inner.replica.report_coil_current(current)
 
     # monitoring
     def rejected(self, i: int, n: int = 1) -> None:
@@ -240,6 +255,10 @@ class MonitoredShapingController:
         self._set_gain(key)
         acc = np.where(excluded, yp, v) if excluded.any() else v
         force = self.inner.step(acc)
+        st = self.inner.replica.st
+        if st[K.OREPUSED] != 0.0:                 # a coil report replaced the modelled current this period
+            st[K.OREPUSED] = 0.0
+            self.coil_reports_used += 1
         if self.detection is not None:            # (the excluded sensors' values, NaN if missing, are not read)
             detection_update(self._reduced(self._det_gains, key, self._det_L0), self._det_xp, v, self._det_yp,
                              excluded, self._det_x)
@@ -293,6 +312,11 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
         coil_mon = CoilCurrentMonitor(dp.current_min_a, dp.current_max_a, lag, rel.coil_tolerance_a,
                                       rel.coil_window_samples, rel.coil_bad_samples,
                                       max(1, int(round(rel.coil_recover_s / dt))))
+    # coil feedback into the observers (reliability.coil_feedback): the current each coil carried in the
+    # period whose force the sample holds, as the graph's system controller collects /railmr/damper/coil_current
+    d_s = chain.sensing_delay_steps
+    coil_fed = deque(maxlen=max(d_s, 1)) if (ctrl is not None and d_s > 0 and hasattr(actuator, "coil_current_a")
+                                            and params.reliability.coil_feedback) else None
     # speed scheduling (issue 14), as in railmr_loop.engine.run: the controllers read the present sample's speed
     schedule = [c.set_speed for c in (system, damper) if c is not None and hasattr(c, "set_speed")]
     row = 0
@@ -312,6 +336,8 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
             if rejected and ctrl is not None:
                 ctrl.rejected(i, rejected)
         if ctrl is not None:
+            if coil_fed is not None and len(coil_fed) == d_s:
+                ctrl.report_coil_current(coil_fed[0])           # the coils' current of row - d_s
             fa = ctrl.step_sample(vals, row * dt)
             fs = ctrl.failsafe
         else:
@@ -326,6 +352,8 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
         applied = act.popleft()
         coil = act_faults.apply(row, applied)
         force = actuator.step(out.piston_displacement_m, out.piston_velocity_m_s, coil)
+        if coil_fed is not None:
+            coil_fed.append(np.array(actuator.coil_current_a))
         if coil_mon is not None:
             coil_mon.commanded((row + chain.actuation_delay_steps) * dt_ns, cur)
             coil_mon.reported(row * dt_ns, actuator.coil_current_a)
@@ -348,4 +376,5 @@ def run_with_faults(params: RailmrParams, chain: Chain, script: F.FaultScript, s
     coil_events = [] if coil_mon is None else [(ns * 1e-9, d, "recovered" if what == "recovered" else why)
                                                  for ns, d, what, why in coil_mon.events]
     return result, {"failsafe": log_fs, "excluded": log_ex, "events": events, "coil_events": coil_events,
+                    "coil_reports_used": 0 if ctrl is None else ctrl.coil_reports_used,
                     "warmup_s": w0 * dt}

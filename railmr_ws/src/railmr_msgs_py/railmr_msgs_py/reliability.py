@@ -74,6 +74,14 @@ class ReliabilityParams:
     coil_window_samples: int = bounded(min=1, max=100000, default=20)
     coil_bad_samples: int = bounded(min=1, max=100000, default=10)
     coil_recover_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.5)
+    #: issue 16, coil feedback into the observers: the monitored system controller (sensor monitor on) takes
+    #: ``/railmr/damper/coil_current`` too, and its observers' damper model uses the reported current of the
+    #: period it models where it differs from the modelled one by more than coil_feedback_tolerance_a (an open
+    #: coil, a lagging driver: the sensors of that end are then not blamed for the damper's force); within it
+    #: the model's current stays (fault-free numbers unchanged). Needs loop.sensing_delay_s >= one period (the
+    #: report of a period comes when that period's force acts)
+    coil_feedback: bool = True
+    coil_feedback_tolerance_a: float = bounded(min=0.0, max=100.0, unit="A", default=0.005)
     restart_nodes: str = ""
     max_restarts: int = bounded(min=0, max=1000, default=3)
     restart_delay_s: float = bounded(min=0.0, max=60.0, unit="s", default=0.2)

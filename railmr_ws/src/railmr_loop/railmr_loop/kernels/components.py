@@ -104,6 +104,7 @@ class KernelDamperController:
         i_lo = self.cfg[K.C_ILO]
         st = np.zeros(K.N_DAMPER_STATE)
         st[K.MI:K.MI + 2] = st[K.OI:K.OI + 2] = st[K.CURF:K.CURF + 2] = i_lo
+        st[K.OREP:K.OREP + 2] = np.nan
         self.st = st
         n = self.ob[0].shape[0]
         self.x, self.pred = np.zeros(n), np.zeros(n)
@@ -117,6 +118,15 @@ class KernelDamperController:
         cur = _c(current)
         self.st[K.CURF:K.CURF + 2] = cur
         self.c_hist[-1] = cur
+
+    def report_coil_current(self, current) -> None:
+        """The coil current the drivers report for the period the observer models next (the period whose
+        force the next sample holds; issue 16): the next observe's damper model uses it where it differs from
+        the modelled current by more than ``cfg[C_COILTOL]`` (A). Non-finite values are ignored."""
+        cur = _c(current).reshape(-1)
+        if cur.size != 2:
+            raise ValueError(f"coil current report: expected 2 values, got {cur.size}")
+        self.st[K.OREP:K.OREP + 2] = np.where(np.isfinite(cur), cur, np.nan)
 
     @property
     def force_bounds_n(self) -> np.ndarray:

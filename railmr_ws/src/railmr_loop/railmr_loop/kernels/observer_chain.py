@@ -52,10 +52,13 @@ OZ, OY, OV, OI = 23, 25, 27, 29      # the observer-timeline damper model
 OSTART = 31
 FOBS = 32                            # its force over the period after the last update (N)
 BAD = 34                             # periods with non-finite inputs
-N_DAMPER_STATE = 35
+OREP = 35                            # the coil current reported for the period the observer models next (A;
+#                                      NaN: none): consumed by the next observe (issue 16, coil feedback)
+OREPUSED = 37                        # 1.0 once a report has replaced the modelled current (cleared by the caller)
+N_DAMPER_STATE = 38
 #: damper-controller configuration
-C_DT, C_NPAR, C_ILO, C_IHI, C_VLIM, C_LIMITER, C_RATE, C_CURLP, C_EXACT, C_LAG = range(10)
-N_DAMPER_CFG = 10
+C_DT, C_NPAR, C_ILO, C_IHI, C_VLIM, C_LIMITER, C_RATE, C_CURLP, C_EXACT, C_LAG, C_COILTOL = range(11)
+N_DAMPER_CFG = 11
 #: shaping-controller state
 SZ, SY, SVPREV, SIPREV = 0, 2, 4, 6  # its damper model (z, y in m), previous velocity (m/s), current (A)
 SSTART = 8
@@ -149,15 +152,28 @@ def allocate(d0, d1, l1, h1, l2, h2, w):
 @njit(cache=True)
 def observer_damper_model(st, v_m0, v_m1, c_hist, bw, cfg, n_delay):
     """The observer-timeline damper model of :func:`observe` (its force over the next period, ``FOBS``),
-    driven by the observer's piston velocities ``v_m0``, ``v_m1`` (m/s) and the currents sent."""
-    dt, n_par, vl, lag = cfg[C_DT], cfg[C_NPAR], cfg[C_VLIM], cfg[C_LAG]
+    driven by the observer's piston velocities ``v_m0``, ``v_m1`` (m/s) and the currents sent.
+
+    Coil feedback (issue 16): a current reported for that period (``st[OREP + j]``, the driver's measurement
+    of the coil current the force of that period acts with) replaces the modelled one when the two differ by
+    more than ``cfg[C_COILTOL]`` (A): the model then follows an open coil or a lagging driver instead of the
+    command. Within the tolerance the modelled current stays, the same float as without feedback. The report
+    is consumed (NaN after)."""
+    dt, n_par, vl, lag, tol = cfg[C_DT], cfg[C_NPAR], cfg[C_VLIM], cfg[C_LAG], cfg[C_COILTOL]
     for j in range(2):
         i_now = c_hist[0, j] if n_delay > 0 else st[MI + j]
         v_mm = min(max(v_m0 if j == 0 else v_m1, -vl), vl) * MM
         if st[OSTART] != 0.0:
             st[OZ + j], st[OY + j] = advance_mm(bw, st[OZ + j], st[OY + j], st[OV + j], v_mm, st[OI + j], dt)
         st[OV + j] = v_mm
-        st[OI + j] = lag * st[OI + j] + (1.0 - lag) * i_now if lag != 0.0 else i_now
+        i_model = lag * st[OI + j] + (1.0 - lag) * i_now if lag != 0.0 else i_now
+        reported = st[OREP + j]
+        if reported == reported:
+            if abs(reported - i_model) > tol:
+                i_model = reported
+                st[OREPUSED] = 1.0
+            st[OREP + j] = np.nan
+        st[OI + j] = i_model
         st[FOBS + j] = n_par * force_mm(bw, st[OZ + j], v_mm, st[OI + j])
     st[OSTART] = 1.0
 

@@ -239,6 +239,8 @@
       coil_window_samples: 20      # ... in coil_bad_samples of the last this many samples: faulty (WARN, issue 16)
       coil_bad_samples: 10
       coil_recover_s: 0.5          # healthy again after this long within the tolerance
+      coil_feedback: true          # the monitored system controller's observers use the reported coil current ...
+      coil_feedback_tolerance_a: 0.005  # ... where it differs from their model's by more than this (issue 16)
       restart_nodes: ""            # roles `railmr launch` restarts when they die, e.g. "system_controller,damper_controller"
       max_restarts: 3              # per role
       restart_delay_s: 0.2
