@@ -47,10 +47,9 @@ def test_lockstep_speed_faults_held_lost_recovered(ros_env, tmp_path):
     from railmr_loop.params import load_params
     from railmr_msgs_py.cdr import decode_current
     dur, seed = 4.0, 7
-    # the speed signal alone: with the sensor monitor on (hinf's default since issue 16) this test was
-    # flaky in full suite runs (the monitor asked for the fail-safe during the lost speed; the system
-    # controller's last diagnostics came 2 s before the end): open, docs/reliability.md
-    params = write_params(tmp_path / "p.yaml", reliability={"monitor": False})
+    # with the sensor monitor (hinf's default): its observers follow the currents the coils carry (the fail-safe
+    # current of the lost speed: per sample, and from the coil-current reports), so it blames no sensor for it
+    params = write_params(tmp_path / "p.yaml")
     _script, bag, npz = launch_lockstep_with_faults(
         ros_env, tmp_path, params, "hinf", dur, seed,
         "faults:\n"
@@ -108,10 +107,8 @@ def test_realtime_speed_messages_that_stop_are_held_then_fail_safe(ros_env, tmp_
     ``speed_hold_s`` (control goes on, WARN), then the fail-safe current (ERROR), control again when
     messages are back; the input watchdog does not trip on the silent topic."""
     from railmr_msgs_py.cdr import decode_current
-    # the speed signal alone: with the sensor monitor on (hinf's default since issue 16) this test was
-    # flaky in full suite runs (the monitor asked for the fail-safe during the lost speed; the system
-    # controller's last diagnostics came 2 s before the end): open, docs/reliability.md
-    params = write_params(tmp_path / "p.yaml", reliability={"monitor": False})
+    # with the sensor monitor (hinf's default), as a bench runs it
+    params = write_params(tmp_path / "p.yaml")
     script = tmp_path / "faults.yaml"
     script.write_text("faults:\n"
                       "  - {t_s: 1.0, duration_s: 0.8, target: speed, kind: speed_silent}\n"
