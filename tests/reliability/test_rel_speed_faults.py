@@ -47,8 +47,8 @@ def test_lockstep_speed_faults_held_lost_recovered(ros_env, tmp_path):
     from railmr_loop.params import load_params
     from railmr_msgs_py.cdr import decode_current
     dur, seed = 4.0, 7
-    # with the sensor monitor (hinf's default): its observers follow the currents the coils carry (the fail-safe
-    # current of the lost speed: per sample, and from the coil-current reports), so it blames no sensor for it
+    # with the sensor monitor (hinf's default): its replica is told the fail-safe current of a lost speed per
+    # sample, so the monitor blames no sensor for it
     params = write_params(tmp_path / "p.yaml")
     _script, bag, npz = launch_lockstep_with_faults(
         ros_env, tmp_path, params, "hinf", dur, seed,

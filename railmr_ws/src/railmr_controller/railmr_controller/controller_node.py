@@ -40,6 +40,8 @@ from railmr_msgs_py.streams import GapCollector, StampCollector
 FAILSAFE_REQUEST = (1.0, 1.0)
 #: at most this many missing periods are run through on the observer's model after a stall (5 s at 1 kHz)
 MAX_BACKFILL = 5000
+#: real time: at most this many coil-current reports kept for samples not handed out yet (0.5 s at 1 kHz)
+MAX_COIL_REPORTS = 500
 
 
 @dataclass(frozen=True)
@@ -101,9 +103,16 @@ class SystemControllerNode(GraphNode):
             if getattr(self.controller, "coil_feedback", False) and self.setup.sensing_delay_steps > 0:
                 self.coil_slot, n_slots = n_slots, n_slots + 1
                 self.coil_shift_ns = self.setup.sensing_delay_steps * dt_ns
-            coil = () if self.coil_slot is None else (self.coil_slot,)
-            self.collector = GapCollector(n_slots, gap, pacing=4, release_ns=release, hold_given_up=not self.lockstep,
-                                          optional=coil, unawaited=() if self.lockstep else coil)
+            # lock-step: a slot of the collector (waited for once delivered: deterministic); real time: kept
+            # beside it (self._coil_reports, by the sample stamp they go with) and looked up when the sample is
+            # handed out, never waited for: the report comes from the MR damper, which waits for this loop's
+            # commands (waiting for it locked a composed run behind), and a collector entry for a stamp no sensor
+            # delivered would be handed out as a sample after an outage
+            n_lock = n_slots if self.lockstep else n_slots - (self.coil_slot is not None)
+            coil = () if self.coil_slot is None or not self.lockstep else (self.coil_slot,)
+            self._coil_reports: dict[int, np.ndarray] = {}
+            self.collector = GapCollector(n_lock, gap, pacing=4, release_ns=release, hold_given_up=not self.lockstep,
+                                          optional=coil)
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)
@@ -164,9 +173,10 @@ class SystemControllerNode(GraphNode):
                     if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)
-            if self.coil_slot is not None and vals[self.coil_slot] is not None:
-                self.controller.report_coil_current(vals[self.coil_slot])
-            self._step_monitored(k, acc)
+            coil = None
+            if self.coil_slot is not None:
+                coil = vals[self.coil_slot] if self.lockstep else self._coil_reports.pop(k, None)
+            self._step_monitored(k, acc, coil)
             self._note_speed_failsafe(speed)
 
     def _note_speed_failsafe(self, speed: float | None) -> None:
@@ -180,7 +190,7 @@ class SystemControllerNode(GraphNode):
         if speed is not None and not math.isfinite(speed) and note is not None:
             note(np.full(2, float(self.reliability.failsafe_current_a)))
 
-    def _step_monitored(self, ns: int, acc: np.ndarray) -> None:
+    def _step_monitored(self, ns: int, acc: np.ndarray, coil=None) -> None:
         c = self.controller
         if self.origin_ns is None:
             self.origin_ns = ns
@@ -196,6 +206,8 @@ class SystemControllerNode(GraphNode):
                 c.step_sample(nan4, (last + j * self.dt_ns - self.origin_ns) * 1e-9)
             self.count("periods_backfilled", n)
         self.last_ns = ns
+        if coil is not None:                    # (after the backfill: the report is this sample's)
+            c.report_coil_current(coil)
         fa = c.step_sample(acc, (ns - self.origin_ns) * 1e-9)
         if c.failsafe:
             self.count("failsafe_requests")
@@ -242,8 +254,15 @@ class SystemControllerNode(GraphNode):
         key, done = ns + self.coil_shift_ns, self.collector.done_ns
         if done is not None and key <= done:
             self.count("coil_reports_late")      # its sample has been computed (real time: the MR damper behind)
+            if not self.lockstep:
+                return
+        if self.lockstep:                        # (a late one too: the stream then counts as delivered)
+            self._put_monitored(key, self.coil_slot, cur)
             return
-        self._put_monitored(key, self.coil_slot, cur)
+        reports = self._coil_reports             # real time: beside the collector, looked up at the hand-out
+        reports[key] = cur
+        if len(reports) > MAX_COIL_REPORTS:      # (those of backfilled periods are never looked up)
+            del reports[min(reports)]
 
     def _step(self, ns: int, acc: np.ndarray, speed: float | None = None) -> None:
         if speed is not None and math.isfinite(speed):     # (NaN: no plausible speed; the schedule stays)

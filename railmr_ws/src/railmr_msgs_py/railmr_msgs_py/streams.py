@@ -112,15 +112,12 @@ class GapCollector:
 
     ``optional``: streams (after the pacing ones) that no stamp waits for before their first delivery (the coil
     currents a bench may not report at all, issue 16: without this a lock-step sample would wait for them until
-    the gap). ``unawaited``: streams no stamp ever waits for: their value is handed out if it has come in time
-    (real time, the coil currents: they come from the MR damper, which waits for this sample's command
-    downstream; waiting for them would close a loop that, once behind by the loop's slack, stays behind)."""
+    the gap; lock-step only: in real time the node keeps them beside the collector)."""
 
     def __init__(self, n: int, gap_ns: int, pacing: int | None = None, release_ns: int | None = None,
-                 hold_given_up: bool = False, optional: tuple[int, ...] = (), unawaited: tuple[int, ...] = ()):
+                 hold_given_up: bool = False, optional: tuple[int, ...] = ()):
         self.n, self.gap_ns = n, int(gap_ns)
         self.optional = frozenset(int(j) for j in optional)
-        self.unawaited = frozenset(int(j) for j in unawaited)
         self.pacing = n if pacing is None else int(pacing)
         self.release_ns = None if release_ns is None else int(release_ns)
         self.hold_given_up = bool(hold_given_up)
@@ -168,8 +165,8 @@ class GapCollector:
             return False                    # it delivered a newer stamp: in order, so it skipped k
         if self.given_up[j]:
             return False                    # silent since it was given up for the gap (hold_given_up)
-        if j in self.unawaited or (last is None and j in self.optional):
-            return False                    # never waited for / an optional stream that has never delivered
+        if last is None and j in self.optional:
+            return False                    # an optional stream that has never delivered
         if j >= self.pacing and self.release_ns is not None:
             return last is not None and last >= k - self.release_ns
         return True

@@ -102,10 +102,11 @@ DAMPER_FORCE = Topic("/railmr/damper/force", "sensor_msgs/msg/JointState", DATA,
 COIL_CURRENT = Topic("/railmr/damper/coil_current", "std_msgs/msg/Float64MultiArray", DATA, (MR_DAMPER, "bench"),
                      (DAMPER_CONTROLLER, SYSTEM_CONTROLLER), "", "A",
                      "coil current each damper's driver reports it carries at the sample (after clipping, the "
-                     "driver's lag and any damper fault; data = [I_front, I_rear], stamp as the commands); the "
-                     "damper controller compares it with what its commands should give, the monitored system "
-                     "controller's observers model the damper force with it (reliability.coil_feedback; "
-                     "issue 16; optional: a bench without current feedback leaves it out)")
+                     "driver's lag and any damper fault; data = [I_front, I_rear], stamped with the sample of "
+                     "the period that current acts in, not with the command's stamp); the damper controller "
+                     "compares it with what its commands should give, the monitored system controller's "
+                     "observers model the damper force with it (reliability.coil_feedback; issue 16; "
+                     "optional: a bench without current feedback leaves it out)")
 PLANT_STATE = Topic("/railmr/plant/state", "trajectory_msgs/msg/JointTrajectory", DATA, (PLANT,), (),
                     "vehicle", "positions: m | rad, velocities: m/s | rad/s, accelerations: m/s^2 | rad/s^2",
                     "ground truth of the 17 DOF (one point, joint_names = the paper's q)")
