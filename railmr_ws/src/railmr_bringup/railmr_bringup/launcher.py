@@ -49,7 +49,6 @@ from pathlib import Path
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.experimental import EventsExecutor
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from railmr_msgs_py import topics as T
@@ -270,7 +269,9 @@ class Launcher:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         register_stack_dump()           # SIGUSR1: the launcher's own stacks on stderr, as the nodes do
         ctx = rclpy.Context()
-        rclpy.init(context=ctx, args=["railmr_launch"], signal_handler_options=SignalHandlerOptions.NO)
+        # without rcl logging (the launcher prints its own lines, its node logs nothing): its shutdown then has no
+        # rclpy_logging_fini, which once hung 60 s in CI after a clean run (the watchdog then exited 1)
+        ctx.init(["railmr_launch"], initialize_logging=False)       # (and no rclpy signal handlers)
         node = rclpy.create_node("railmr_launcher", context=ctx, start_parameter_services=False)
         node.create_subscription(String, T.READY.name, self._on_ready, T.ready_sub_qos())
         node.create_subscription(DiagnosticArray, T.DIAGNOSTICS.name, self._on_diag, T.qos(T.DIAG))
