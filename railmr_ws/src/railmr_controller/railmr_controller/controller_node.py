@@ -94,25 +94,23 @@ class SystemControllerNode(GraphNode):
             release = None if self.lockstep or not self.speed_grid else rel.speed_gap_samples * dt_ns
             # (in real time a sensor given up for the gap is not waited for again until it delivers: only the first
             # monitor_realtime_gap_samples of its outage are late)
-            # coil feedback (issue 16, reliability.coil_feedback): the coil currents the drivers report, as the
-            # next slot of the sample whose observer step models that period (the report stamped t_(k - d_s) with
-            # the sample stamped t_k: it comes d_s periods before that sample). Optional (a bench without current
-            # feedback: no sample waits for it); in real time never waited for (used if it came in time)
+            # coil feedback (issue 16, reliability.coil_feedback): the coil current the drivers report for period
+            # m goes with the sample stamped t_(m + d_s), whose observer step models that period (it comes d_s
+            # periods before that sample). Lock-step: a slot of the collector, optional (a bench without current
+            # feedback: no sample waits for it), waited for once delivered (deterministic). Real time: kept beside
+            # the collector by that stamp and looked up at the hand-out, never waited for: the report comes from the
+            # MR damper, which waits for this loop's commands (waiting for it locked a composed run behind), and a
+            # collector entry for a stamp no sensor delivered would be handed out as a sample after an outage
             n_slots = 5 if self.speed_grid else 4
-            self.coil_slot = None
+            self.coil_shift_ns: int | None = None            # None: no coil feedback
+            self.coil_slot: int | None = None                # lock-step: the reports' slot in the collector
+            self._coil_reports: dict[int, np.ndarray] = {}   # real time: the reports by the sample stamp they go with
             if getattr(self.controller, "coil_feedback", False) and self.setup.sensing_delay_steps > 0:
-                self.coil_slot, n_slots = n_slots, n_slots + 1
                 self.coil_shift_ns = self.setup.sensing_delay_steps * dt_ns
-            # lock-step: a slot of the collector (waited for once delivered: deterministic); real time: kept
-            # beside it (self._coil_reports, by the sample stamp they go with) and looked up when the sample is
-            # handed out, never waited for: the report comes from the MR damper, which waits for this loop's
-            # commands (waiting for it locked a composed run behind), and a collector entry for a stamp no sensor
-            # delivered would be handed out as a sample after an outage
-            n_lock = n_slots if self.lockstep else n_slots - (self.coil_slot is not None)
-            coil = () if self.coil_slot is None or not self.lockstep else (self.coil_slot,)
-            self._coil_reports: dict[int, np.ndarray] = {}
-            self.collector = GapCollector(n_lock, gap, pacing=4, release_ns=release, hold_given_up=not self.lockstep,
-                                          optional=coil)
+                if self.lockstep:
+                    self.coil_slot, n_slots = n_slots, n_slots + 1
+            self.collector = GapCollector(n_slots, gap, pacing=4, release_ns=release, hold_given_up=not self.lockstep,
+                                          optional=() if self.coil_slot is None else (self.coil_slot,))
             self.fs_writer = JointStateEncoder(T.ACTIVE_FORCE.frame_id, ("position", *fields))
             self.counters.update(failsafe_requests=0)
             self.origin_ns: int | None = None       # the first sample's stamp (monitor events: t since it)
@@ -132,7 +130,7 @@ class SystemControllerNode(GraphNode):
             self.require_input(self.create_subscription(T.VEHICLE_SPEED.msg, T.VEHICLE_SPEED.name,
                                                         self.guarded(self._on_speed), qos, raw=True))
             self.counters.update(speed_outside_schedule=0, speed_messages_missing=0)
-        if self.monitored and self.coil_slot is not None:     # optional input: not required for "ready"
+        if self.monitored and self.coil_shift_ns is not None:     # optional input: not required for "ready"
             self._coil_guard = self.stamp_guard()
             self.create_subscription(T.COIL_CURRENT.msg, T.COIL_CURRENT.name, self.guarded(self._on_coil), qos,
                                      raw=True)
@@ -173,9 +171,7 @@ class SystemControllerNode(GraphNode):
                     if not self.speed_grid[0] <= speed <= self.speed_grid[-1]:
                         self.count("speed_outside_schedule")
                     self.controller.set_speed(speed)
-            coil = None
-            if self.coil_slot is not None:
-                coil = vals[self.coil_slot] if self.lockstep else self._coil_reports.pop(k, None)
+            coil = vals[self.coil_slot] if self.coil_slot is not None else self._coil_reports.pop(k, None)
             self._step_monitored(k, acc, coil)
             self._note_speed_failsafe(speed)
 
@@ -252,17 +248,16 @@ class SystemControllerNode(GraphNode):
             return
         self.count("coil_reports")
         key, done = ns + self.coil_shift_ns, self.collector.done_ns
-        if done is not None and key <= done:
+        late = done is not None and key <= done
+        if late:
             self.count("coil_reports_late")      # its sample has been computed (real time: the MR damper behind)
-            if not self.lockstep:
-                return
-        if self.lockstep:                        # (a late one too: the stream then counts as delivered)
+        if self.coil_slot is not None:           # lock-step: a late one too (the stream then counts as delivered)
             self._put_monitored(key, self.coil_slot, cur)
-            return
-        reports = self._coil_reports             # real time: beside the collector, looked up at the hand-out
-        reports[key] = cur
-        if len(reports) > MAX_COIL_REPORTS:      # (those of backfilled periods are never looked up)
-            del reports[min(reports)]
+        elif not late:                           # real time: looked up when its sample is handed out
+            reports = self._coil_reports
+            reports[key] = cur
+            if len(reports) > MAX_COIL_REPORTS:  # (those of backfilled periods are never looked up)
+                del reports[min(reports)]
 
     def _step(self, ns: int, acc: np.ndarray, speed: float | None = None) -> None:
         if speed is not None and math.isfinite(speed):     # (NaN: no plausible speed; the schedule stays)

@@ -148,8 +148,11 @@ class MonitoredShapingController:
         self.coil_reports_used = 0
 
     def _restart(self, why: str) -> None:
-        """Reset the observer (and the whole controller state) and the monitor; fail-safe until re-armed."""
+        """Reset the observer (and the whole controller state) and the monitor; fail-safe until re-armed. A coil
+        report given for this sample (:meth:`report_coil_current`) is kept."""
+        report = self.inner.replica.st[K.OREP:K.OREP + 2].copy()
         self.inner.reset()
+        self.inner.replica.st[K.OREP:K.OREP + 2] = report
         self._set_gain(())
         self._reset_detection()
         self.monitor.restart(why)
@@ -234,7 +237,6 @@ class MonitoredShapingController:
 
     def step_sample(self, values, t: float | None = None) -> np.ndarray:
         v = np.asarray(values, dtype=float).reshape(-1)
-        report = self.inner.replica.st[K.OREP:K.OREP + 2].copy()   # (a restart below keeps this sample's report)
         yp = self.predicted_accelerometers()
         if not (np.all(np.isfinite(yp)) and np.max(np.abs(yp)) <= self.accel_limit):
             self._restart("its prediction is absurd")
@@ -251,7 +253,6 @@ class MonitoredShapingController:
                 yp, yp_mon = self.predicted_accelerometers(), self._detection_predicted()
         else:
             yp_mon = yp
-        self.inner.replica.st[K.OREP:K.OREP + 2] = report
         excluded = self.monitor.update(v, yp_mon, t)
         key = tuple(int(i) for i in np.flatnonzero(excluded))
         self._set_gain(key)
