@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -62,7 +61,7 @@ def main(argv=None) -> int:
     from railmr_loop.engine import run
     from railmr_loop.kernels.components import warm_up
     from railmr_loop.params import load_params
-    from railmr_msgs_py.process import PipeReader, limit_blas_threads
+    from railmr_msgs_py.process import PipeReader, interrupt, limit_blas_threads
     from railmr_plant.plant import Plant
     limit_blas_threads()
     overrides = {"simulation.seed": args.seed, "loop.actuation_delay_at": args.delay_at,
@@ -225,14 +224,7 @@ def main(argv=None) -> int:
         ex.remove_node(node)
         node.destroy_node()
         rclpy.shutdown()
-        if launch.poll() is None:
-            launch.send_signal(signal.SIGINT)
-        try:
-            launch.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            launch.kill()
-            launch.wait()
-        result["launch_rc"], result["launch_stderr"] = launch.returncode, launch_log.text()[-4000:]
+        result["launch_rc"], result["launch_stderr"] = interrupt(launch, 30), launch_log.text()[-4000:]
         with open(args.out, "w") as fh:
             json.dump(result, fh, indent=1)
     return 0 if result["ok"] else 1

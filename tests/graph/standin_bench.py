@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -45,7 +44,7 @@ def main(argv=None) -> int:
     launch = subprocess.Popen([args.railmr, "launch", "--params", args.params, "--controller", args.controller,
                                "--mode", "realtime", "--nodes", CONTROLLER_SIDE, "--quiet-nodes", "--ready-timeout", "120"],
                               stderr=subprocess.PIPE, text=True)
-    from railmr_msgs_py.process import PipeReader
+    from railmr_msgs_py.process import PipeReader, interrupt
     launch_log = PipeReader(launch.stderr)          # read while it runs: a full pipe would stop the nodes
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -105,14 +104,7 @@ def main(argv=None) -> int:
         ex.remove_node(node)
         node.destroy_node()
         rclpy.shutdown()
-        if launch.poll() is None:
-            launch.send_signal(signal.SIGINT)
-        try:
-            launch.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            launch.kill()
-            launch.wait()
-        result["launch_rc"], result["launch_stderr"] = launch.returncode, launch_log.text()
+        result["launch_rc"], result["launch_stderr"] = interrupt(launch, 30), launch_log.text()
         with open(args.out, "w") as fh:
             json.dump(result, fh)
     return 0 if result["ok"] else 1

@@ -84,3 +84,16 @@ def test_state_lines_at_every_severity_go_through_rclpy_logging(capfd):
     err = capfd.readouterr().err
     for text in ("vehicle speed missing", "cleared: vehicle speed missing", "no plausible speed", "recovered from"):
         assert text in err, err
+
+
+def test_interrupt_stops_a_child_that_ignores_ctrl_c_by_killing_it():
+    """:func:`railmr_msgs_py.process.interrupt`: SIGINT first; a child still running after the timeout is killed."""
+    import signal
+
+    from railmr_msgs_py.process import interrupt
+    code = "import signal, sys, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nprint('up', flush=True)\ntime.sleep(60)\n"
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline() == "up\n"                 # its handler is in place
+    assert interrupt(p, 0.5) == -signal.SIGKILL
+    q = subprocess.Popen([sys.executable, "-c", "import time\ntime.sleep(60)\n"], stderr=subprocess.DEVNULL)
+    assert interrupt(q, 30) != -signal.SIGKILL           # Ctrl-C ends it before the timeout

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from railmr_msgs_py.process import PipeReader
+from railmr_msgs_py.process import PipeReader, interrupt
 
 VENV_BIN = Path(sys.executable).parent
 
@@ -93,14 +93,7 @@ def _start_node(script, params, controller, role, mode="realtime"):
 
 
 def _stop(proc) -> tuple[int, str]:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    return proc.returncode, proc.log.text()
+    return interrupt(proc, 20), proc.log.text()
 
 
 

@@ -26,12 +26,15 @@
   reads the pipe while the child runs. A child whose pipe is not read blocks in ``write()`` once the pipe's
   64 KiB are full, and with it the loop of whichever node logged: seen in ``bench/hil_stream.py``, whose
   controller side stopped 212 ms into the stream in about half of the runs (the speed warnings of its first
-  samples filled the pipe the bench read only at the end).
+  samples filled the pipe the bench read only at the end). :func:`interrupt` stops such a child as Ctrl-C
+  does.
 """
 from __future__ import annotations
 
 import ctypes
 import os
+import signal
+import subprocess
 import threading
 from collections import deque
 from pathlib import Path
@@ -96,3 +99,15 @@ class PipeReader:
         self._thread.join(timeout_s)
         with self._lock:
             return "".join(self._lines)
+
+
+def interrupt(proc: subprocess.Popen, timeout_s: float) -> int:
+    """Stop a child as Ctrl-C does (SIGINT, if it still runs), wait up to ``timeout_s`` for it, kill it after
+    that; its exit status."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()
