@@ -74,3 +74,13 @@ def bag_diagnostics(bag: Path) -> tuple[dict[str, set], dict[str, dict]]:
             seen.setdefault(s.name, set()).add((int(s.level[0]), s.message))
             last[s.name] = {kv.key: kv.value for kv in s.values}
     return seen, last
+
+
+def bag_status_sequence(bag: Path) -> dict[str, list[tuple[float, int, str]]]:
+    """Per ``/diagnostics`` status name: its ``(log time s, level, message)`` in the bag's order."""
+    from railmr_bringup import bag as B
+    out: dict[str, list] = {}
+    for _topic, typ, t, data in B.iter_messages(bag, ["/diagnostics"]):
+        for s in B.decode(typ, data).status:
+            out.setdefault(s.name, []).append((t * 1e-9, int(s.level[0]), s.message))
+    return out

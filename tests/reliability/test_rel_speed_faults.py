@@ -10,11 +10,20 @@ equals the fault-free engine run until the hold runs out.
 """
 from __future__ import annotations
 
+import math
 import subprocess
 
 import numpy as np
 import pytest
-from reliability_support import RAILMR, bag_diagnostics, launch_lockstep_with_faults, ns, ros_env, write_params  # noqa: F401
+from reliability_support import (  # noqa: F401
+    RAILMR,
+    bag_diagnostics,
+    bag_status_sequence,
+    launch_lockstep_with_faults,
+    ns,
+    ros_env,
+    write_params,
+)
 
 from railmr_msgs_py import faults as F
 from railmr_msgs_py.errors import RailmrUserError
@@ -130,11 +139,18 @@ def test_realtime_speed_messages_that_stop_are_held_then_fail_safe(ros_env, tmp_
     assert lost.sum() > 300 and np.all(cur[lost] == I_FS)
     assert np.mean(np.all(cur[t > 5.8] == I_FS, axis=1)) < 0.2                       # back: control
     seen, last = bag_diagnostics(bag)
+    statuses = bag_status_sequence(bag)
     for role in ("system_controller", "damper_controller"):
         msgs, vals = seen[f"railmr/{role}"], last[f"railmr/{role}"]
         assert any(lv == 1 and "vehicle speed missing" in m and "holding the last plausible speed" in m
                    for lv, m in msgs), msgs
         assert any(lv == 2 and "no plausible speed for more than 2 s" in m for lv, m in msgs), msgs
+        # the ERROR lasts until the speed is back (~1 s): no other source's OK clears it (the sensor monitor's
+        # periodic status did, 2 ms after it was set)
+        seq = statuses[f"railmr/{role}"]
+        t_err = next(t for t, lv, m in seq if lv == 2 and "no plausible speed" in m)
+        t_ok = next((t for t, lv, _m in seq if t > t_err and lv < 2), math.inf)
+        assert t_ok - t_err > 0.5, (role, t_err, t_ok, seq)
         assert int(vals["speed_messages_missing"]) in range(3000, 3801), vals      # 3.8 s silent, 5 each given up
         assert int(vals["speed_lost"]) in range(600, 1100), vals
     dc = last["railmr/damper_controller"]

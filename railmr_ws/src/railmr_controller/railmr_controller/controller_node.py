@@ -223,11 +223,11 @@ class SystemControllerNode(GraphNode):
         level = m.level()
         text = m.message() if level else ""
         if level == 2:
-            self.set_fault(text)
+            self.set_fault(text, source="monitor")
+            self.set_warning("", source="monitor")
         else:
-            if self.fault:
-                self.set_fault("")
-            self.set_warning(text)
+            self.set_warning(text, source="monitor")
+            self.set_fault("", source="monitor")
 
     def _on_speed(self, data: bytes) -> None:
         got = self.admit_speed(self._stamp_guards[4], data)

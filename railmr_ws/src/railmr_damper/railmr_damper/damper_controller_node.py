@@ -244,7 +244,7 @@ class DamperControllerNode(GraphNode):
         self.last_fresh_mono = time.monotonic_ns()
         if self.in_failsafe:
             self.in_failsafe = False
-            self.set_fault("")
+            self.set_fault("", source="watchdog")
         if self.output_delay is not None:        # the command of ns - d (zeros before the first one)
             held = self.output_delay.push(ns, cur)
             cur = np.zeros(2) if held is None else held
@@ -292,11 +292,7 @@ class DamperControllerNode(GraphNode):
                 self.get_logger().warning(f"{damper}: {why}")
             else:
                 self.get_logger().info(f"{damper}: {why}")
-        msg = m.message()
-        if msg:
-            self.set_warning(msg)
-        elif self.warning.startswith("damper fault"):
-            self.set_warning("")
+        self.set_warning(m.message(), source="coil")
 
     # ----------------------------------------------------------------- watchdog
     def _watch(self) -> None:
@@ -312,7 +308,7 @@ class DamperControllerNode(GraphNode):
             self.in_failsafe = True
             self.count("watchdog_trips")
             self.set_fault(f"sensor inputs stale for {age * 1e-9:.3f} s (> {self.timeout_ns * 1e-9:g} s): "
-                           f"fail-safe current {self.failsafe[0]:g} A")
+                           f"fail-safe current {self.failsafe[0]:g} A", source="watchdog")
         # one fail-safe command per control period, on the samples' grid: at the newest input stamp while
         # some inputs still arrive (e.g. the accelerometers while the system controller restarts), so the
         # complete samples that come back are newer than the fail-safe commands and control resumes at

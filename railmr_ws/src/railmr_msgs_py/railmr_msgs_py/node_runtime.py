@@ -310,8 +310,12 @@ class GraphNode(Node):
         self.t_created = time.monotonic()
         self.fault: str = ""                 # non-empty: reported as ERROR on /diagnostics
         self.warning: str = ""               # non-empty (and no fault): WARN on /diagnostics
+        # the fault / warning of each source (set_fault / set_warning): ``fault`` and ``warning`` join them, so
+        # one source leaving its state does not clear another's (seen: the sensor monitor's periodic OK
+        # cleared the speed signal's ERROR 2 ms after it was set, so /diagnostics showed it once)
+        self._faults: dict[str, str] = {}
+        self._warnings: dict[str, str] = {}
         self._speed_signal: R.SpeedSignal | None = None    # the vehicle speed's plausibility (admit_speed)
-        self._speed_fault = ""
         #: what ``configure`` handed this node (its component and typed parameter sections)
         self.setup = configure(self.params_mapping(), self.settings) if configure is not None else None
         #: watchdogs, fail-safe current, input limits (the setup's, else the defaults)
@@ -439,17 +443,14 @@ class GraphNode(Node):
             hold = self.reliability.speed_hold_s
             if state == R.SPEED_HELD:
                 self.set_warning(f"vehicle speed {reason}: holding the last plausible speed "
-                                 f"{sig.v_good * 3.6:.1f} km/h for up to {hold:g} s")
-            elif state == R.SPEED_LOST:
-                self._speed_fault = (f"vehicle speed {reason}, no plausible speed for more than {hold:g} s: "
-                                     f"{self.speed_lost_reaction}")
-                self.set_fault(self._speed_fault)
+                                 f"{sig.v_good * 3.6:.1f} km/h for up to {hold:g} s", source="speed")
+            elif state == R.SPEED_LOST:              # (the fault first: no OK status in between)
+                self.set_fault(f"vehicle speed {reason}, no plausible speed for more than {hold:g} s: "
+                               f"{self.speed_lost_reaction}", source="speed")
+                self.set_warning("", source="speed")
             else:
-                if self.warning.startswith("vehicle speed"):
-                    self.set_warning("")
-                if self._speed_fault and self.fault == self._speed_fault:
-                    self.set_fault("")
-                self._speed_fault = ""
+                self.set_warning("", source="speed")
+                self.set_fault("", source="speed")
         return use
 
     def speed_collector(self, n: int, slot: int, dt_ns: int):
@@ -487,28 +488,40 @@ class GraphNode(Node):
         else:
             self.get_logger().info(text)
 
-    def set_fault(self, text: str) -> None:
-        """Enter (text) or leave ('') the fault state; the change goes to /diagnostics at once (and to the log,
-        the same line at most once per :data:`STATE_LOG_REPEAT_S`)."""
-        if text != self.fault:
-            if text:
-                self._log_state("error", text)
-            else:
-                self._log_state("info", f"recovered from: {self.fault}")
-            self.fault = text
-            self.publish_diagnostics()
+    def set_fault(self, text: str, source: str = "node") -> None:
+        """Enter (text) or leave ('') ``source``'s fault state. The node's :attr:`fault` joins the faults of
+        all sources ('; '), so one source leaving does not clear another's. A change goes to /diagnostics at
+        once (and to the log, the same line at most once per :data:`STATE_LOG_REPEAT_S`)."""
+        old = self._faults.get(source, "")
+        if text == old:
+            return
+        if text:
+            self._faults[source] = text
+            self._log_state("error", text)
+        else:
+            del self._faults[source]
+            self._log_state("info", f"recovered from: {old}")
+        self.fault = "; ".join(self._faults.values())
+        self.publish_diagnostics()
 
-    def set_warning(self, text: str) -> None:
-        """Enter (text) or leave ('') the WARN state; a change of state goes to /diagnostics at once."""
-        if text != self.warning:
-            changed = bool(text) != bool(self.warning)
-            if text and changed:
+    def set_warning(self, text: str, source: str = "node") -> None:
+        """Enter (text) or leave ('') ``source``'s WARN state (:attr:`warning` joins the sources', as
+        :meth:`set_fault`); a change of the node's WARN state (none / some) goes to /diagnostics at once, a
+        changed text with the next periodic status."""
+        old = self._warnings.get(source, "")
+        if text == old:
+            return
+        was = bool(self.warning)
+        if text:
+            self._warnings[source] = text
+            if not old:
                 self._log_state("warning", text)
-            elif not text:
-                self._log_state("info", f"cleared: {self.warning}")
-            self.warning = text
-            if changed:
-                self.publish_diagnostics()
+        else:
+            del self._warnings[source]
+            self._log_state("info", f"cleared: {old}")
+        self.warning = "; ".join(self._warnings.values())
+        if bool(self.warning) != was:
+            self.publish_diagnostics()
 
     # --- readiness
     def require_input(self, sub):
