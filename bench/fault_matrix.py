@@ -231,7 +231,8 @@ def realtime(names, ref, railmr: str, compose: bool = False) -> list[dict]:
         row["damper_controller"] = {k: dc.get(k) for k in ("watchdog_trips", "failsafe_commands",
                                                            "failsafe_requested_commands", "commands_superseded")}
         row["mr_damper"] = {k: md.get(k) for k in ("watchdog_trips", "failsafe_samples", "commands_missing")}
-        row["system_controller"] = {k: sc.get(k) for k in ("failsafe_requests", "periods_backfilled", "late_samples")}
+        row["system_controller"] = {k: sc.get(k) for k in ("failsafe_requests", "periods_backfilled", "late_samples",
+                                                            "coil_reports", "coil_reports_late", "coil_reports_used")}
         stalls = [ln for ln in p.stderr.splitlines() if "stalled" in ln]
         row["stall_log"] = stalls
         if cur.size:

@@ -26,6 +26,10 @@ def test_serves_the_loop_topics_of_the_roles_in_this_process_only():
     assert bus.serves(T.CURRENT_COMMAND.name)
     assert not bus.serves(T.ACCEL_TOPICS[0].name)          # the plant (or a bench) is outside: DDS
     assert not bus.serves(T.DAMPER_FORCE.name)
+    assert not bus.serves(T.COIL_CURRENT.name)             # no MR damper here (a bench's driver): DDS
+    # the optional coil-current feedback too, where the MR damper is in the process (over DDS, behind the bus's
+    # deliveries, its reports came 0.2-0.8 s late in recorded real-time runs)
+    assert LocalBus([T.MR_DAMPER, T.SYSTEM_CONTROLLER]).serves(T.COIL_CURRENT.name)
     for name in (T.CLOCK_TOPIC.name, T.DIAGNOSTICS.name, T.READY.name, "/not/a/topic"):
         assert not bus.serves(name)
 

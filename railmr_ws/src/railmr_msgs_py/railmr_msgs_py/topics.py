@@ -130,8 +130,10 @@ READY = Topic("/railmr/ready", "std_msgs/msg/String", LATCHED, ("any",), (), "",
 ALL_TOPICS = (*ACCEL_TOPICS, *ACCEL_DELAYED_TOPICS, PISTON, ACTIVE_FORCE, DESIRED_FORCE, CURRENT_COMMAND,
               DAMPER_FORCE, VEHICLE_SPEED, PLANT_STATE, CLOCK_TOPIC, DIAGNOSTICS, READY)
 
-#: topic name -> Topic
-TOPICS_BY_NAME = {t.name: t for t in ALL_TOPICS}
+#: topic name -> Topic, the optional :data:`COIL_CURRENT` too (a composed process serves it on its
+#: :class:`railmr_msgs_py.node_runtime.LocalBus` like the other data topics: over DDS, behind the bus's
+#: deliveries, its reports reached the system controller 0.2-0.8 s late in recorded real-time runs)
+TOPICS_BY_NAME = {t.name: t for t in (*ALL_TOPICS, COIL_CURRENT)}
 
 #: Stamp layout of the current command: dim[0] = the dampers, dim[1] (size 1) labels the stamp.
 CURRENT_DIM_LABEL = "damper"
