@@ -196,7 +196,7 @@ def markdown(res: dict, chains) -> str:
             rows.append(f"| {v} | **{c}** | {fmt(r['vs_passive'])} | {r['vs_passive']['worst']} "
                         f"{r['vs_passive']['worst_pct']:+.1f} | "
                         + " / ".join(f"{r['vs_0A']['mean'][k]:+.1f}" for k in CARBODY) + " | "
-                        + " / ".join(f"{vb[k]:+.1f} ({best[k]:g})" for k in CARBODY) + " |")
+                        + (" / ".join(f"{vb[k]:+.1f} ({best[k]:g})" for k in CARBODY) if vb else "-") + " |")
     return "\n".join(rows)
 
 
