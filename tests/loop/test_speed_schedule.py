@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from railmr_bringup.envelope_study import schedule_jumps
+from railmr_bringup.envelope_study import markdown, schedule_jumps
 from railmr_controller.hinf_controller import ScheduledHinfController
 from railmr_loop.chains import build_chain, speed_consumers
 from railmr_loop.engine import run
 from railmr_loop.params import load_params
+from railmr_loop.results import CARBODY
 from railmr_msgs_py import reliability as R
 from railmr_plant.plant import Plant
 from railmr_plant.speed import SpeedSchedule
@@ -140,3 +141,15 @@ def test_speed_signal_holds_then_loses_then_recovers():
     assert (sig.implausible, sig.held, sig.lost) == (4, 3, 1)
     fresh = R.SpeedSignal(150.0, 5.0, 2.0)
     assert fresh.judge(0.0, float("nan"))[:2] == (None, R.SPEED_LOST)   # nothing plausible yet: no speed
+
+
+def test_envelope_table_without_the_constant_current_references():
+    """``envelope_study ... --no-currents``: the table shows '-' for the best-constant-current column (it raised
+    KeyError before)."""
+    red = {"mean": {k: 40.0 + i for i, k in enumerate(CARBODY)}, "sd": {k: 3.0 for k in CARBODY},
+           "worst": "yt2", "worst_pct": -5.0}
+    cell = {"constant-0A": {"vs_passive": red}, "constant": {}, "best_current_a": {},
+            "hinf": {"vs_passive": red, "vs_0A": red, "vs_best_current": {}}}
+    row = markdown({"350": cell}, ["hinf"]).splitlines()[-1]
+    assert row.startswith("| 350 | **hinf** | +40.0 ± 3.0 / +41.0 ± 3.0 / +42.0 ± 3.0 | yt2 -5.0 |")
+    assert row.endswith("| - |")
