@@ -17,7 +17,7 @@ from railmr_msgs_py.convert import (
     stamp,
 )
 from railmr_msgs_py.params import ParameterError, nest
-from railmr_msgs_py.streams import StampCollector, StampDelay
+from railmr_msgs_py.streams import StampCollector, StampDelay, Stats
 
 
 @pytest.mark.parametrize("d", [0, 1, 3, 50])
@@ -73,6 +73,28 @@ def test_collector_bounds_its_pending_sets():
     for k in range(StampCollector.MAX_PENDING + 10):
         c.put(k, 1, "speed only")                                  # an input that never completes a set
     assert len(c.pending) == StampCollector.MAX_PENDING and c.dropped == 10 and min(c.pending) == 10
+
+
+def test_stats_summary_over_the_ring_or_its_newest_window():
+    """Timing statistics: the final status summarises every kept value, the periodic one the newest window
+    (a full-ring summary took 8 ms: the composed real-time graph stalled once a second)."""
+    st = Stats(keep=1000)
+    vals = np.arange(2500, dtype=float)              # wraps the ring twice and a half
+    for v in vals:
+        st.add(v)
+    kept = vals[-1000:]
+    assert np.array_equal(st.values, kept)
+    for n in (1, 499, 500, 501, 1000, 5000):          # across the ring's wrap point (count % keep = 500)
+        assert np.array_equal(st.recent(n), kept[-min(n, 1000):]), n
+    full, win = st.summary(scale=1.0), st.summary(scale=1.0, window=100)
+    assert full["n"] == win["n"] == 2500 and full["max"] == win["max"] == 2499.0
+    assert full["p50"] == np.percentile(kept, 50) and full["p99"] == np.percentile(kept, 99)
+    assert win["mean"] == kept[-100:].mean() and win["p99"] == np.percentile(kept[-100:], 99)
+    short = Stats(keep=1000)
+    for v in (3.0, 1.0, 2.0):
+        short.add(v)
+    assert np.array_equal(short.recent(2), [1.0, 2.0]) and short.summary(scale=1.0, window=10)["p50"] == 2.0
+    assert Stats().summary() == {"n": 0}
 
 
 def test_stamps_are_exact_integer_nanoseconds():

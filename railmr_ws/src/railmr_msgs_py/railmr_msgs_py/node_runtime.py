@@ -61,7 +61,7 @@ from .cdr import decode_speed
 from .errors import is_user_error
 from .params import bounded, dataclass_from_section, nest
 from .process import fix_malloc_mmap_threshold, limit_blas_threads, set_ros_defaults
-from .streams import StampCollector, Stats
+from .streams import STATUS_WINDOW, StampCollector, Stats
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 EXIT_DIVERGED = R.EXIT_DIVERGED
@@ -579,8 +579,9 @@ class GraphNode(Node):
         sig = self._speed_signal
         if sig is not None:           # the speed signal's own counts (admit_speed)
             out.update(speed_implausible=sig.implausible, speed_held=sig.held, speed_lost=sig.lost)
+        window = None if self.done else STATUS_WINDOW       # the final status: every kept value
         for k, st in self.timings.items():
-            for sk, v in st.summary().items():
+            for sk, v in st.summary(window=window).items():
                 out[f"{k}.{sk}" if sk == "n" else f"{k}_ms.{sk}"] = v
         return out
 

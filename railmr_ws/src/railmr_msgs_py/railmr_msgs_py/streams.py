@@ -172,6 +172,10 @@ class GapCollector:
         return True
 
 
+#: values a node's periodic status summarises (:meth:`Stats.summary`); its final status takes them all
+STATUS_WINDOW = 5_000
+
+
 class Stats:
     """Running sample of a timing quantity (seconds); percentiles over the last ``keep`` values.
 
@@ -198,9 +202,24 @@ class Stats:
         if v > self.max_seen:
             self.max_seen = v
 
-    def summary(self, scale: float = 1e3) -> dict:
+    def recent(self, n: int) -> np.ndarray:
+        """The newest ``n`` kept values, oldest first (a view where the ring allows)."""
+        count, keep = self.count, self._ring.size
+        n = min(int(n), count, keep)
+        i = count % keep                        # the next write position
+        if i >= n:
+            return self._ring[i - n:i]
+        return np.concatenate([self._ring[keep - (n - i):], self._ring[:i]])
+
+    def summary(self, scale: float = 1e3, window: int | None = None) -> dict:
+        """``n`` (all values seen), ``mean``, ``p50``, ``p99`` over the kept values, or over the newest
+        ``window`` of them, and ``max`` (all values seen). A node's periodic status uses a window
+        (:data:`STATUS_WINDOW`): over the full ring of 200,000 values a summary took 8 ms, and with three of them
+        published each second the composed real-time graph stalled tens of ms once a second (the plant's
+        ``resyncs``, seen in a 10-minute soak)."""
         if not self.count:
             return {"n": 0}
-        a = self.values * scale
-        return {"n": self.count, "mean": float(a.mean()), "p50": float(np.percentile(a, 50)),
-                "p99": float(np.percentile(a, 99)), "max": float(self.max_seen * scale)}
+        a = (self.values if window is None else self.recent(window)) * scale
+        p50, p99 = np.percentile(a, (50.0, 99.0))
+        return {"n": self.count, "mean": float(a.mean()), "p50": float(p50), "p99": float(p99),
+                "max": float(self.max_seen * scale)}
