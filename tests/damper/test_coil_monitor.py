@@ -89,3 +89,26 @@ def test_reports_without_a_command_and_lost_reports():
         mon.commanded(k * MS, [1.0, 1.0])
     assert mon.reported(7 * MS, [1.0, 1.0]) == [] and mon.compared == 1    # 0..6 never reported: skipped
     assert mon.reported(9 * MS, [1.0, math.nan]) == [] and mon.residual_max_a == [0.0, 0.0]
+
+
+def test_the_bad_count_is_over_the_window_only():
+    """``coil_bad_samples`` (10) of the last ``coil_window_samples`` (20): an off sample that has left the window
+    no longer counts (the monitor keeps a running count beside the window)."""
+    m = CoilCurrentMonitor(0.0, 1.2, 0.0, 0.1, 20, 10, 500)
+    events = []
+    # 9 off, 11 within the tolerance, then off again and again: every window holds exactly 9 off samples
+    pattern = [True] * 9 + [False] * 11 + [True] * 9 + [False] * 11
+    for k, off in enumerate(pattern):
+        m.commanded(k, [0.5, 0.5])
+        events += m.reported(k, [0.0 if off else 0.5, 0.5])
+    assert events == [] and m.faulty == [False, False] and m.compared == len(pattern)
+    k = len(pattern)
+    for off in [False] * 9 + [True] * 9:                          # the old offs leave, 9 new ones: still none
+        m.commanded(k, [0.5, 0.5])
+        events += m.reported(k, [0.0 if off else 0.5, 0.5])
+        k += 1
+    assert events == []
+    m.commanded(k, [0.5, 0.5])                                    # the tenth off in the window: found
+    events = m.reported(k, [0.0, 0.5])
+    assert [e[1:3] for e in events] == [("damper_front", "detected")] and "10 of the last 20" in events[0][3]
+    assert m.residual_max_a == [0.5, 0.0]

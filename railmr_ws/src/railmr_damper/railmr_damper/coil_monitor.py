@@ -25,9 +25,14 @@ from __future__ import annotations
 import math
 from collections import deque
 
-import numpy as np
-
 from railmr_msgs_py.topics import DAMPERS
+
+
+def _floats(values) -> list[float]:
+    """A current pair as Python floats (``ndarray.tolist`` where it is one: indexing a numpy array per element
+    costs more than the arithmetic)."""
+    tolist = getattr(values, "tolist", None)
+    return [float(x) for x in (tolist() if tolist is not None else values)]
 
 
 class CoilCurrentMonitor:
@@ -44,10 +49,11 @@ class CoilCurrentMonitor:
         self.recover_samples = int(recover_samples)
         self.names = names
         n = len(names)
-        self._exp = np.full(n, self.i_lo)          # the driver model's state (the coil starts at I_min)
+        self._exp = [self.i_lo] * n                # the driver model's state (the coil starts at I_min)
         self._pending: deque = deque()             # (act_ns, expected currents), stamp order
         self._flags = [deque(maxlen=self.window) for _ in range(n)]
         self._clean = [0] * n                      # compared samples in a row within the tolerance
+        self._n_off = [0] * n                      # flags in the window that are off (sum of _flags[j])
         self.faulty = [False] * n
         self.compared = 0
         self.unmatched = 0                          # reports without an expected current (none sent for it)
@@ -56,9 +62,12 @@ class CoilCurrentMonitor:
         self.events: deque = deque(maxlen=40)
 
     def commanded(self, act_ns: int, command) -> None:
-        c = np.clip(np.asarray(command, dtype=float), self.i_lo, self.i_hi)
-        if self.lag:
-            c = self.lag * self._exp + (1.0 - self.lag) * c
+        # (Python floats, per damper: numpy on two elements cost ~6 us per call; the same operations in the
+        # same order, so the same numbers)
+        lo, hi, lag = self.i_lo, self.i_hi, self.lag
+        c = [min(max(x, lo), hi) for x in _floats(command)]
+        if lag:
+            c = [lag * e + (1.0 - lag) * x for e, x in zip(self._exp, c)]
         self._exp = c
         self._pending.append((int(act_ns), c))
 
@@ -70,27 +79,36 @@ class CoilCurrentMonitor:
             self.unmatched += 1
             return []
         _act, exp = pend.popleft()
-        cur = np.asarray(current, dtype=float)
         self.compared += 1
         out = []
+        current = _floats(current)
         for j, name in enumerate(self.names):
-            r = abs(cur[j] - exp[j]) if math.isfinite(cur[j]) else math.inf
-            self.residual_max_a[j] = max(self.residual_max_a[j], r if math.isfinite(r) else 0.0)
+            cur, want = current[j], exp[j]
+            r = abs(cur - want) if math.isfinite(cur) else math.inf
+            if math.isfinite(r) and r > self.residual_max_a[j]:
+                self.residual_max_a[j] = r
             off = r > self.tol_a
             flags = self._flags[j]
+            if len(flags) == flags.maxlen and flags[0]:
+                self._n_off[j] -= 1                 # the oldest flag leaves the window
             flags.append(off)
-            self._clean[j] = 0 if off else self._clean[j] + 1
-            if not self.faulty[j] and sum(flags) >= self.bad:
+            if off:
+                self._n_off[j] += 1
+                self._clean[j] = 0
+            else:
+                self._clean[j] += 1
+            if not self.faulty[j] and self._n_off[j] >= self.bad:
                 self.faulty[j] = True
                 self.detections[j] += 1
-                what = ("no coil current (open coil?)" if abs(cur[j]) <= self.tol_a < exp[j]
+                what = ("no coil current (open coil?)" if abs(cur) <= self.tol_a < want
                         else "coil current off its command (driver lag or fault?)")
-                why = (f"{what}: {cur[j]:.3f} A where {exp[j]:.3f} A expected ({int(sum(flags))} of the last "
+                why = (f"{what}: {cur:.3f} A where {want:.3f} A expected ({self._n_off[j]} of the last "
                        f"{len(flags)} samples off by more than {self.tol_a:g} A)")
                 out.append((ns, name, "detected", why))
             elif self.faulty[j] and self._clean[j] >= self.recover_samples:
                 self.faulty[j] = False
                 flags.clear()
+                self._n_off[j] = 0
                 out.append((ns, name, "recovered", "coil current follows its command again"))
         self.events.extend(out)
         return out
