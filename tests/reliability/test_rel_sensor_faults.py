@@ -131,7 +131,7 @@ def test_gap_collector_hands_out_every_stamp_in_order():
     assert c.put(2, 2, "c2") == [(1, ["a", "b", None])]             # stream 2 is past stamp 1: it missed it
     assert c.put(3, 1, "b3") == [] and c.put(4, 1, "b4") == []
     assert c.put(5, 1, "b5") == [(2, [None, "b2", "c2"])]          # stream 1 is 3 ahead: a gap
-    assert c.put(2, 0, "late") == [] and c.late == 1
+    assert c.put(2, 0, "late") == [] and c.late == 1 and c.late_by_stream == [1, 0, 0]
     # the speed slot (undelayed, ahead of the accelerometers) does not pace: accelerometers late are not lost
     c = GapCollector(3, gap_ns=3, pacing=2)
     assert c.put(9, 2, "v9") == [] and c.put(1, 2, "v1") == []

@@ -276,7 +276,11 @@ class SystemControllerNode(GraphNode):
 
     def status(self) -> dict:
         if self.monitored:
-            return {**super().status(), "late_samples": self.collector.late,
+            # late_samples: the sensors' and the speed's late deliveries (a late coil report, which lock-step puts
+            # into the collector too, is counted once, in coil_reports_late)
+            col = self.collector
+            late = col.late - (0 if self.coil_slot is None else col.late_by_stream[self.coil_slot])
+            return {**super().status(), "late_samples": late,
                     "coil_reports_used": self.controller.coil_reports_used, **self.controller.monitor.status()}
         return {**super().status(), "incomplete_samples_dropped": self.collector.dropped}
 

@@ -126,6 +126,7 @@ class GapCollector:
         self.given_up = [False] * n         # hold_given_up: a pacing stream given up for the gap, silent since
         self.done_ns: int | None = None
         self.late = 0                       # a delivery for a stamp already handed out
+        self.late_by_stream = [0] * n       # ... per stream
 
     def put(self, ns: int, slot: int, value) -> list:
         self.given_up[slot] = False         # it delivers (even late): the next stamps wait for it again
@@ -135,6 +136,7 @@ class GapCollector:
             #                                 wait for it again: seen, the speed of every sample given up)
         if self.done_ns is not None and ns <= self.done_ns:
             self.late += 1
+            self.late_by_stream[slot] += 1
             return []
         vals = self.pending.get(ns)
         if vals is None:
