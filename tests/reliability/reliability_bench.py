@@ -144,8 +144,17 @@ def damper_watchdog(args) -> dict:
                 acc_pubs[i].publish(acc_w[i].encode(ns, 0.5 * math.sin(2 * math.pi * 1.5 * t + i)))
             f_pub.publish(f_w.encode(ns, [2000.0 * math.sin(2 * math.pi * 2 * t), -1500.0 * math.cos(3 * t)]))
 
-        def controlled_since(ns0):
-            return sum(1 for c in commands if c[0] >= ns0 and not (c[1] == c[2] == I_FS))
+        def control_counter(ns0):
+            """Counts the normal-control commands stamped ``ns0`` or later, reading each command once (the
+            feed loop asks after every sample)."""
+            seen = [0, 0]                        # commands read, of which normal control at ns0 or later
+
+            def count():
+                new = commands[seen[0]:]
+                seen[0] += len(new)
+                seen[1] += sum(1 for c in new if c[0] >= ns0 and not (c[1] == c[2] == I_FS))
+                return seen[1]
+            return count
 
         def fresh(n, min_control=0):
             """``n`` fresh samples, and more (up to ``MAX_EXTRA_SAMPLES``) until ``min_control`` of this phase's
@@ -154,9 +163,9 @@ def damper_watchdog(args) -> dict:
             repaired the burst's overflowed history, and the node rightly fails safe on incomplete samples)."""
             nonlocal k
             first = k
-            ns0 = t0 + first * dt
+            controlled = control_counter(t0 + first * dt)
             i = 0
-            while i < n or (controlled_since(ns0) < min_control and i < n + MAX_EXTRA_SAMPLES):
+            while i < n or (controlled() < min_control and i < n + MAX_EXTRA_SAMPLES):
                 i += 1
                 k = max(k, (time.time_ns() - t0) // dt)     # a DAQ: the stamp is the sample's wall time
                 ns = t0 + k * dt

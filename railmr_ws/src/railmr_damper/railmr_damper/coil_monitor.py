@@ -32,7 +32,7 @@ def _floats(values) -> list[float]:
     """A current pair as Python floats (``ndarray.tolist`` where it is one: indexing a numpy array per element
     costs more than the arithmetic)."""
     tolist = getattr(values, "tolist", None)
-    return [float(x) for x in (tolist() if tolist is not None else values)]
+    return tolist() if tolist is not None else [float(x) for x in values]
 
 
 class CoilCurrentMonitor:

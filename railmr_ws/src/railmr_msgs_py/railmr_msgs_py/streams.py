@@ -125,8 +125,12 @@ class GapCollector:
         self.last: list[int | None] = [None] * n
         self.given_up = [False] * n         # hold_given_up: a pacing stream given up for the gap, silent since
         self.done_ns: int | None = None
-        self.late = 0                       # a delivery for a stamp already handed out
-        self.late_by_stream = [0] * n       # ... per stream
+        self.late_by_stream = [0] * n       # deliveries for a stamp already handed out, per stream
+
+    @property
+    def late(self) -> int:
+        """Deliveries for a stamp already handed out (all streams)."""
+        return sum(self.late_by_stream)
 
     def put(self, ns: int, slot: int, value) -> list:
         self.given_up[slot] = False         # it delivers (even late): the next stamps wait for it again
@@ -135,7 +139,6 @@ class GapCollector:
             #                                 would count as never delivered, and with release_ns no stamp would
             #                                 wait for it again: seen, the speed of every sample given up)
         if self.done_ns is not None and ns <= self.done_ns:
-            self.late += 1
             self.late_by_stream[slot] += 1
             return []
         vals = self.pending.get(ns)
@@ -191,12 +194,8 @@ class Stats:
 
     @property
     def values(self) -> np.ndarray:
-        """The kept values, oldest first."""
-        n, keep = self.count, self._ring.size
-        if n <= keep:
-            return self._ring[:n].copy()
-        i = n % keep
-        return np.concatenate([self._ring[i:], self._ring[:i]])
+        """The kept values, oldest first (a copy)."""
+        return self.recent(self._ring.size).copy()
 
     def add(self, v: float) -> None:
         self._ring[self.count % self._ring.size] = v
@@ -221,7 +220,7 @@ class Stats:
         ``resyncs``, seen in a 10-minute soak)."""
         if not self.count:
             return {"n": 0}
-        a = (self.values if window is None else self.recent(window)) * scale
+        a = self.recent(self._ring.size if window is None else window) * scale
         p50, p99 = np.percentile(a, (50.0, 99.0))
         return {"n": self.count, "mean": float(a.mean()), "p50": float(p50), "p99": float(p99),
                 "max": float(self.max_seen * scale)}
