@@ -17,6 +17,7 @@ from railmr_loop.chains import build_chain
 from railmr_loop.engine import run
 from railmr_loop.kernels import anfis as kan
 from railmr_loop.kernels import bouc_wen as kbw
+from railmr_loop.kernels import observer_chain as K
 from railmr_loop.kernels.components import KernelDamperController, KernelMRDampers, KernelShapingController, kernelize
 from railmr_loop.params import load_params
 from railmr_plant.discrete import PlantDivergedError
@@ -51,6 +52,38 @@ def test_anfis_kernel_equals_the_reference_including_bad_inputs():
         if rng.random() < 0.05:
             x[rng.integers(5)] = rng.choice([np.nan, np.inf, 1e12])
         close(kan.evaluate(arrays, x), ref(tuple(x.tolist())))
+
+
+def test_table_current_equals_numpy_interp_on_the_shaping_table():
+    """Current shaping's table inversion without building the table: the same float as ``np.interp`` on
+    ``fz + cv * |v|``, at the table's points and edges, outside it and for NaN."""
+    ti, fz, cv = build_chain("hinf", PARAMS).system_controller.tables
+    rng = np.random.default_rng(7)
+    for k in range(20000):
+        speed = 0.0 if k % 9 == 0 else abs(rng.normal(0, 0.1))
+        table = fz + cv * speed
+        force = (table[rng.integers(table.size)] if k % 3 == 0 else
+                 np.nan if k % 101 == 0 else rng.uniform(table[0] - 200.0, table[-1] + 200.0))
+        got, want = K.table_current(force, fz, cv, speed, ti), np.interp(force, table, ti)
+        assert got == want or (np.isnan(got) and np.isnan(want)), (force, speed, got, want)
+
+
+def test_shaping_kernel_with_a_non_monotone_table_equals_the_reference():
+    """With current_max_a beyond the identified damper's force peak (~1.7 A) the shaping table is not
+    monotone: the kernel then interpolates as the reference does (np.interp), not by its bisection (on a
+    non-monotone table the two searches can pick different intervals, as on the small table below)."""
+    fz, cv, cur = np.array([0.0, 10.0, 5.0, 20.0, 30.0]), np.zeros(5), np.arange(5.0)
+    assert K.table_current(7.0, fz, cv, 0.0, cur) != np.interp(7.0, fz, cur)
+    params = load_params(overrides={"damper.current_max_a": 2.5})
+    ref = build_chain("hinf", params, kernels=False).system_controller
+    k = KernelShapingController(ref)
+    assert k.hcfg[K.H_MONO] == 0.0
+    assert build_chain("hinf", PARAMS).system_controller.hcfg[K.H_MONO] == 1.0
+    acc, _ = _signals(1500, 8)
+    for a in acc * 3.0:                          # strong enough to reach the high currents
+        close(k.step(a), ref.step(a))
+        close(k.current, ref.current)
+    assert ref.current.max() > 0.0
 
 
 def _signals(n, seed):

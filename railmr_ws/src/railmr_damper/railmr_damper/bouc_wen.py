@@ -152,13 +152,14 @@ class BoucWenState:
 class _Coefs:
     """Current-independent constants of eq (21), unpacked once for speed."""
 
-    __slots__ = ("c1", "beta", "gamma", "A", "n", "n_is_2", "zb", "c0a", "c0b", "aa", "ab", "ac")
+    __slots__ = ("c1", "beta", "gamma", "A", "n", "n_is_2", "zb", "zbn", "c0a", "c0b", "aa", "ab", "ac")
 
     def __init__(self, p: BoucWenParams):
         self.c1, self.beta, self.gamma = p.c1_n_s_per_mm, p.beta_per_mm2, p.gamma_per_mm2
         self.A, self.n = p.a_bw, p.n_bw
         self.n_is_2 = p.n_bw == 2.0
         self.zb = p.z_bound_mm
+        self.zbn = self.zb * self.zb if self.n_is_2 else self.zb ** self.n   # z_b^n of the sub-step bound
         self.c0a, self.c0b = p.c0a_n_s_per_mm, p.c0b_n_s_per_mm_per_a
         self.aa, self.ab, self.ac = p.alpha_a_n_per_mm, p.alpha_b_n_per_mm_per_a, p.alpha_c_n_per_mm_per_a2
 
@@ -175,7 +176,7 @@ def _n_substeps(k: _Coefs, v0: float, v1: float, alpha: float, c0: float, h: flo
     s = 1.0 / (c0 + k.c1)
     zb = k.zb
     bg = abs(k.beta) + abs(k.gamma)
-    zbn = zb * zb if k.n_is_2 else zb ** k.n
+    zbn = k.zbn
     u_max = (k.c1 * max(abs(v0), abs(v1)) + abs(alpha) * zb) * s
     lam = k.n * bg * u_max * (zbn / zb if zb > 0 else 0.0) + (k.A + bg * zbn) * abs(alpha) * s
     m = lam * h / LAMBDA_H_MAX

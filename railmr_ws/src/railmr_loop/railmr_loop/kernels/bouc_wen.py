@@ -13,17 +13,18 @@ import math
 import numpy as np
 from numba import njit
 
-from railmr_damper.bouc_wen import LAMBDA_H_MAX, MAX_SUBSTEPS, BoucWenParams
+from railmr_damper.bouc_wen import LAMBDA_H_MAX, MAX_SUBSTEPS, BoucWenParams, _Coefs
 
 #: offsets of :func:`coefs`
-C1, BETA, GAMMA, A_BW, N_BW, N_IS_2, ZB, C0A, C0B, AA, AB, AC = range(12)
+C1, BETA, GAMMA, A_BW, N_BW, N_IS_2, ZB, C0A, C0B, AA, AB, AC, ZBN = range(13)
 
 
 def coefs(p: BoucWenParams) -> np.ndarray:
-    """The constants of eqs (19)-(23) in paper units (the reference's ``_Coefs``)."""
-    return np.array([p.c1_n_s_per_mm, p.beta_per_mm2, p.gamma_per_mm2, p.a_bw, p.n_bw, 1.0 if p.n_bw == 2.0 else 0.0,
-                     p.z_bound_mm, p.c0a_n_s_per_mm, p.c0b_n_s_per_mm_per_a, p.alpha_a_n_per_mm,
-                     p.alpha_b_n_per_mm_per_a, p.alpha_c_n_per_mm_per_a2])
+    """The constants of eqs (19)-(23) in paper units: the reference's ``_Coefs`` as one array (``ZBN``: z_b^n, a
+    constant of the sub-step bound, computed once instead of one ``pow`` per step)."""
+    k = _Coefs(p)
+    return np.array([k.c1, k.beta, k.gamma, k.A, k.n, 1.0 if k.n_is_2 else 0.0, k.zb, k.c0a, k.c0b, k.aa, k.ab, k.ac,
+                     k.zbn])
 
 
 @njit(cache=True)
@@ -40,7 +41,7 @@ def n_substeps(k, v0, v1, alpha, c0, h):
     s = 1.0 / (c0 + k[C1])
     zb = k[ZB]
     bg = abs(k[BETA]) + abs(k[GAMMA])
-    zbn = zb * zb if k[N_IS_2] != 0.0 else zb ** k[N_BW]
+    zbn = k[ZBN]
     u_max = (k[C1] * max(abs(v0), abs(v1)) + abs(alpha) * zb) * s
     lam = k[N_BW] * bg * u_max * (zbn / zb if zb > 0 else 0.0) + (k[A_BW] + bg * zbn) * abs(alpha) * s
     m = lam * h / LAMBDA_H_MAX

@@ -175,6 +175,8 @@ class KernelShapingController:
         h[K.H_I], h[K.H_J], h[K.H_A] = i, j, a
         self.hcfg = h
         self.tables = (_c(ref._I), _c(ref._fz), _c(ref._cv))
+        h[K.H_MONO] = 1.0 if (ref._fz.size >= 2 and np.all(np.diff(ref._fz) >= 0)
+                              and np.all(np.diff(ref._cv) >= 0)) else 0.0
         if ref.demand is not None:
             self.hM, self.hN = _c(ref.demand._M), _c(ref.demand._N)
         else:
@@ -345,8 +347,8 @@ def _tile(v, n: int) -> np.ndarray:
 def run_many(params, chain: Chain, seeds) -> list[RunResult]:
     """``[engine.run(params, chain, seed) for seed in seeds]`` of a kernel observer chain, the seeds run
     together in batches of up to :data:`BATCH_SEEDS` (:mod:`.observer_batch`: one matrix product over the
-    seeds per product of the period loop). Equal to the per-seed runs to rounding (~1e-12 relative; the sums
-    inside the products are in another order). A batch in which a seed diverges or gives the dampers an
+    seeds per product of the period loop). Equal to the per-seed runs to rounding (~1e-11 of a signal's scale;
+    the sums inside the products are in another order). A batch in which a seed diverges or gives the dampers an
     absurd input is run again seed by seed, so the error raised is the per-seed run's."""
     limit_blas_once()
     seeds = list(seeds)
@@ -368,11 +370,9 @@ def run_many(params, chain: Chain, seeds) -> list[RunResult]:
         s.reset()
         a.reset()
         XP = np.ascontiguousarray(np.stack([p.state for p in plants]))
-        forcing = np.empty((S, total, XP.shape[1]))
         W = np.empty((S, *plant.track.w.shape))
         sens_err = np.empty((S, total, 4))
         for i, p in enumerate(plants):
-            forcing[i] = _forcing(p)
             W[i] = p.track.w
             sens_err[i] = p.sensor_errors(0, total)
         ds = plant.discretisations
@@ -381,6 +381,7 @@ def run_many(params, chain: Chain, seeds) -> list[RunResult]:
         Dv = np.zeros((2 * n_dof, 4))
         Dv[:n_dof, 0:2] = dv.T
         Dv[n_dof:, 2:4] = dv.T
+        G0T, G1T = _c(np.stack([d.Gamma_w0.T for d in ds])), _c(np.stack([d.Gamma_w1.T for d in ds]))
         PhiT = _c(np.stack([d.Phi.T for d in ds]))
         GuT = _c(np.stack([d.Gamma_u.T for d in ds]))
         Cout = _c(np.stack([np.hstack([d.ss.C_acc.T, Dv]) for d in ds]))
@@ -391,7 +392,7 @@ def run_many(params, chain: Chain, seeds) -> list[RunResult]:
                (("acc", 17), ("sens", 4), ("x", 2), ("v", 2), ("fa", 2), ("fd", 2), ("f", 2), ("i", 2), ("ve", 2))}
         status, bad_seed, period = batch_run(
             w0, n, chain.sensing_delay_steps, chain.actuation_delay_steps, plant.divergence_limit,
-            XP, forcing, W, PhiT, GuT, Cout, Du, Dw, disc, _c(plant.sensor_matrix), sens_err,
+            XP, W, G0T, G1T, PhiT, GuT, Cout, Du, Dw, disc, _c(plant.sensor_matrix), sens_err,
             _c(plant.speed_samples[:total]), _c(r.schedule.as_array()), r.ob_grid, s.w_grid, r.rate_grid,
             _tile(s.sh, S), s.hcfg, *s.tables, _tile(s.hx, S), s.hM, s.hN, r.bw, r.carbody_rows,
             _tile(r.st, S), _tile(r.x, S), _tile(r.f_hist, S), _tile(r.c_hist, S), r.cfg, r.ob, r.n_delay, r.anfis,

@@ -16,9 +16,10 @@ Gs f`` (58 + 100 inputs to 58 states) is only ever read through the damper rows,
 58); and the plant's accelerations and piston motion are one product (``[C_acc; D_v]``).
 
 Rounding: a sum in a different order differs in the last bits; the batch equals the per-seed runs to
-~1e-12 relative on whole runs (tests/loop/test_batch.py checks 1e-9 on every recorded series and the
-RMS metrics of many seeds). A seed that diverges or feeds the dampers an absurd input stops the batch
-(status, seed, period): the caller runs that batch seed by seed for the per-seed error.
+~1e-11 of a signal's scale on whole runs (8e-12 measured: 4 seeds, 10 s; tests/loop/test_batch.py checks 1e-9
+on every recorded series and the RMS metrics of many seeds). A seed that diverges or feeds the dampers an
+absurd input stops the batch (status, seed, period): the caller runs that batch seed by seed for the per-seed
+error.
 """
 from __future__ import annotations
 
@@ -80,19 +81,22 @@ def _add(a, b):
 
 @njit(cache=True)
 def run(n_warmup, n_steps, d_sense, d_act, limit,
-        XP, forcing, W, PhiT_s, GuT_s, Cout_s, Du_s, Dw_s, disc, Smat, sens_err,
+        XP, W, G0T_s, G1T_s, PhiT_s, GuT_s, Cout_s, Du_s, Dw_s, disc, Smat, sens_err,
         speed, sgrid, ob_grid, w_grid, rate_grid,
         SH, hcfg, table_i, table_fz, table_cv, HX, hM, hN, bw, crows,
         ST, X, FH, CH, dcfg, ob, n_delay, anfis,
         SA, a_bw, a_lo, a_hi, a_lag, a_mult,
         r_acc, r_sens, r_x, r_v, r_fa, r_fd, r_f, r_i, r_ve):
     """:func:`.observer_chain.run` for ``S`` seeds at once (first axis of every per-seed array): the
-    plant states ``XP`` (S, 2 n_dof), its forcing (S, rows, 2 n_dof), track inputs ``W`` (S, rows + 1, 16)
-    and sensor errors (S, rows, 4); the controllers' states ``SH``, ``HX``, ``ST``, ``X``, ``FH``, ``CH``,
-    the dampers' ``SA``; records (S, n_steps, width). The plant's output matrices come stacked per
-    discretisation, transposed: ``Cout_s[d]`` = ``[C_acc^T | D_v]`` (17 accelerations, 2 piston
-    displacements, 2 piston velocities), ``Du_s``, ``Dw_s`` the same columns. Returns ``(status, seed,
-    period)``: :data:`OK`, or the first seed that diverged / gave the dampers an absurd input and where."""
+    plant states ``XP`` (S, 2 n_dof), track inputs ``W`` (S, rows + 1, 16) and sensor errors (S, rows, 4);
+    the controllers' states ``SH``, ``HX``, ``ST``, ``X``, ``FH``, ``CH``, the dampers' ``SA``; records
+    (S, n_steps, width). The plant's matrices come stacked per discretisation, transposed: the track
+    forcing's ``G0T_s[d]`` = ``Gamma_w0^T`` and ``G1T_s[d]`` = ``Gamma_w1^T`` (the forcing of period k,
+    ``Gamma_w0 w_k + Gamma_w1 (w_{k+1} - w_k)``, is formed here, one product over the seeds, instead of a
+    (S, rows, 2 n_dof) array made beforehand: 87 MB for 32 seeds x 10 s), ``Cout_s[d]`` = ``[C_acc^T | D_v]``
+    (17 accelerations, 2 piston displacements, 2 piston velocities), ``Du_s``, ``Dw_s`` the same columns.
+    Returns ``(status, seed, period)``: :data:`OK`, or the first seed that diverged / gave the dampers an
+    absurd input and where."""
     S = XP.shape[0]
     nx = XP.shape[1]
     n_dof = nx // 2
@@ -104,6 +108,9 @@ def run(n_warmup, n_steps, d_sense, d_act, limit,
     OUT = np.empty((S, n_out))
     T_out = np.empty((S, n_out))
     Wrow = np.empty((S, W.shape[2]))
+    dW = np.empty((S, W.shape[2]))
+    T_f0 = np.empty((S, nx))
+    T_f1 = np.empty((S, nx))
     sens = np.empty((S, 4))
     seen = np.empty((S, 4))
     sense_buf = np.zeros((S, max(d_sense, 1), 4))
@@ -133,7 +140,6 @@ def run(n_warmup, n_steps, d_sense, d_act, limit,
     XN = np.empty((S, nx))
     T_x = np.empty((S, nx))
     finite = np.empty(S, dtype=np.bool_)
-    f_tab = np.empty(table_fz.size)
     box = np.empty(4)
     xin = np.empty(5)
     PhiT, GFT, CyT, DFT, LT, drowsT, RPkT, RGsT = derived(ob, crows)
@@ -226,8 +232,7 @@ def run(n_warmup, n_steps, d_sense, d_act, limit,
                 dem0, dem1 = hinf_demand(hcfg, HR[s])
             else:
                 dem0, dem1 = hcfg[H_CSKY] * (RP[s, 2] + tau * cy0), hcfg[H_CSKY] * (RP[s, 3] + tau * cy1)
-            shaping_core(SH[s], hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1, dem0, dem1, FA[s],
-                         f_tab, box)
+            shaping_core(SH[s], hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1, dem0, dem1, FA[s], box)
             VE[s, 0], VE[s, 1] = vr0, vr1
             bad = not (finite[s] and _all_finite(FA[s]))
             damper_core(ST[s], FH[s], CH[s], bw, dcfg, anfis, bad, FA[s], VE[s], CUR[s], FD[s], xin)
@@ -250,14 +255,19 @@ def run(n_warmup, n_steps, d_sense, d_act, limit,
                 r_v[s, k] = OUT[s, 19:21]
                 r_fa[s, k], r_fd[s, k], r_f[s, k], r_i[s, k], r_ve[s, k] = FA[s], FD[s], force, CUR[s], VE[s]
             U[s, 0], U[s, 1] = -force[0], -force[1]
-        # ---- plant step (Plant.step)
+        # ---- plant step (Plant.step) with the track forcing (DiscretePlant.track_forcing)
         np.dot(XP, PhiT_s[d], XN)
         np.dot(U, GuT_s[d], T_x)
+        for s in range(S):
+            for q in range(W.shape[2]):
+                dW[s, q] = W[s, row + 1, q] - W[s, row, q]
+        np.dot(Wrow, G0T_s[d], T_f0)
+        np.dot(dW, G1T_s[d], T_f1)
         for s in range(S):
             worst = 0.0
             ok = True
             for q in range(nx):
-                xq = (XN[s, q] + T_x[s, q]) + forcing[s, row, q]
+                xq = (XN[s, q] + T_x[s, q]) + (T_f0[s, q] + T_f1[s, q])
                 XP[s, q] = xq
                 if not math.isfinite(xq):
                     ok = False

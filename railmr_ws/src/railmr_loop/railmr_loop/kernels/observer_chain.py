@@ -67,10 +67,11 @@ SVRF = 11                            # low-passed predicted piston velocity (m/s
 SDEM = 13                            # demand force (N)
 N_SHAPING_STATE = 15
 #: shaping-controller configuration; H_W: yaw weight of the force allocation (1 = each damper clipped
-#: alone); H_NG: H-infinity designs stacked in the demand (speed scheduling: > 1), H_I, H_J, H_A: its blend
-H_DT, H_NPAR, H_TAU, H_CLIP, H_LP, H_DI, H_ILO, H_IHI, H_HINF, H_CSKY, H_GAIN, H_CLP, H_W, H_NG, H_I, H_J, H_A = \
-    range(17)
-N_SHAPING_CFG = 17
+#: alone); H_NG: H-infinity designs stacked in the demand (speed scheduling: > 1), H_I, H_J, H_A: its blend;
+#: H_MONO: 1.0 when the shaping table is non-decreasing at every speed (:func:`table_current` applies)
+H_DT, H_NPAR, H_TAU, H_CLIP, H_LP, H_DI, H_ILO, H_IHI, H_HINF, H_CSKY, H_GAIN, H_CLP, H_W, H_NG, H_I, H_J, H_A, \
+    H_MONO = range(18)
+N_SHAPING_CFG = 18
 #: MR damper pair state
 AZ, AY, AV, AI = 0, 2, 4, 6
 ASTART = 8
@@ -298,7 +299,7 @@ def shaping_step(sh, hcfg, table_i, table_fz, table_cv, hx, hM, hN, bw,
     else:
         dem0, dem1 = hcfg[H_CSKY] * vb_hat[0], hcfg[H_CSKY] * vb_hat[1]
     shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr[0], vr[1], vr_hat[0], vr_hat[1], dem0, dem1, out,
-                 np.empty(table_fz.size), np.empty(4))
+                 np.empty(4))
     nan2 = np.full(2, np.nan)
     damper_step(st, x, pred, f_hist, c_hist, bw, dcfg, ob, n_delay, anfis, acc, out, nan2, True, r_cur, r_des, v_pred)
 
@@ -314,11 +315,47 @@ def hinf_demand(hcfg, r):
 
 
 @njit(cache=True)
-def shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1, dem0, dem1, out, f_tab, box):
+def table_current(force, fz, cv, speed, currents):
+    """``np.interp(force, fz + cv * speed, currents)`` (``CurrentShapingController.current_for``) without
+    building the table: the edge checks and a binary search evaluate ~11 entries ``fz[q] + cv[q] * speed``
+    (the same floats as the table's), then numpy's interpolation formula and edge rules (``np.interp``'s C
+    code, as numba copies it).
+    Only for a table of at least 2 entries that is non-decreasing in ``q`` (``fz`` and ``cv`` both
+    non-decreasing: ``H_MONO``): for such a table numpy's search and this one find the same interval, the last
+    ``q`` with ``table[q] <= force``. (The identified damper's zero-speed force peaks near 1.7 A, so a
+    ``current_max_a`` beyond it makes the table non-monotone; :func:`shaping_core` then calls ``np.interp``.)"""
+    n = fz.size
+    if force != force:
+        return force
+    if force >= fz[n - 1] + cv[n - 1] * speed:
+        return currents[n - 1]
+    if force < fz[0] + cv[0] * speed:
+        return currents[0]
+    lo, hi = 0, n - 1                          # table[lo] <= force < table[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if force < fz[mid] + cv[mid] * speed:
+            hi = mid
+        else:
+            lo = mid
+    x_lo = fz[lo] + cv[lo] * speed
+    if x_lo == force:
+        return currents[lo]
+    x_hi = fz[lo + 1] + cv[lo + 1] * speed
+    slope = (currents[lo + 1] - currents[lo]) / (x_hi - x_lo)
+    out = slope * (force - x_lo) + currents[lo]
+    if out != out:
+        out = slope * (force - x_hi) + currents[lo + 1]
+        if out != out and currents[lo] == currents[lo + 1]:
+            out = currents[lo]
+    return out
+
+
+@njit(cache=True)
+def shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1, dem0, dem1, out, box):
     """The scalar part of :func:`shaping_step` once the predicted relative velocities (``vr``, and
     ``vr_hat`` a lag ``tau`` ahead) and the demand are known: the low-passed velocity, the joint
-    allocation, the current shaping S1 and the replica's damper force ``out``. ``f_tab``, ``box``:
-    scratch of the table's size and of 4."""
+    allocation, the current shaping S1 and the replica's damper force ``out``. ``box``: scratch of 4."""
     n_par, dt = hcfg[H_NPAR], hcfg[H_DT]
     clp = hcfg[H_CLP]
     sh[SVRF] = clp * sh[SVRF] + (1.0 - clp) * vrh0
@@ -340,10 +377,11 @@ def shaping_core(sh, hcfg, table_i, table_fz, table_cv, bw, vr0, vr1, vrh0, vrh1
         target = dem0 if j == 0 else dem1
         if hcfg[H_CLIP] != 0.0 and target * sh[SVRF + j] <= 0.0:
             target = 0.0
-        speed = abs(vrh0 if j == 0 else vrh1)
-        for q in range(table_fz.size):
-            f_tab[q] = table_fz[q] + table_cv[q] * speed
-        i_star = np.interp(abs(target / n_par), f_tab, table_i)
+        force, speed = abs(target / n_par), abs(vrh0 if j == 0 else vrh1)
+        if hcfg[H_MONO] != 0.0:
+            i_star = table_current(force, table_fz, table_cv, speed, table_i)
+        else:                                  # a non-monotone table: numpy's search, as the reference
+            i_star = np.interp(force, table_fz + table_cv * speed, table_i)
         cur = sh[SCUR + j]
         i_f = lp * cur + (1.0 - lp) * i_star
         i_new = min(max(i_f, cur - di), cur + di)
