@@ -30,6 +30,7 @@ from railmr_msgs_py.errors import RailmrUserError
 
 I_FS, I_MAX = 0.5, 1.2
 COMMANDS = "/railmr/damper_current_controller/commands"
+SPEED = "/railmr/vehicle/speed"
 
 
 def test_speed_fault_script_and_injector():
@@ -140,17 +141,20 @@ def test_realtime_speed_messages_that_stop_are_held_then_fail_safe(ros_env, tmp_
     assert np.mean(np.all(cur[t > 5.8] == I_FS, axis=1)) < 0.2                       # back: control
     seen, last = bag_diagnostics(bag)
     statuses = bag_status_sequence(bag)
+    speed_t = np.array([t * 1e-9 for _top, _typ, t, _d in B.iter_messages(bag, [SPEED])])
+    resumed = speed_t[np.argmax(np.diff(speed_t)) + 1]       # the first speed message after the long silence
     for role in ("system_controller", "damper_controller"):
         msgs, vals = seen[f"railmr/{role}"], last[f"railmr/{role}"]
         assert any(lv == 1 and "vehicle speed missing" in m and "holding the last plausible speed" in m
                    for lv, m in msgs), msgs
         assert any(lv == 2 and "no plausible speed for more than 2 s" in m for lv, m in msgs), msgs
-        # the ERROR lasts until the speed is back (~1 s): no other source's OK clears it (the sensor monitor's
-        # periodic status did, 2 ms after it was set)
+        # the ERROR lasts until the speed is back: no other source's OK clears it (the sensor monitor's periodic
+        # status did, 2 ms after it was set). How long that is depends on the load (on a loaded CI machine the
+        # ERROR came 0.14 s before the speed was back: the silence 2.58 s in the bag, the hold ending 2.44 s in).
         seq = statuses[f"railmr/{role}"]
         t_err = next(t for t, lv, m in seq if lv == 2 and "no plausible speed" in m)
         t_ok = next((t for t, lv, _m in seq if t > t_err and lv < 2), math.inf)
-        assert t_ok - t_err > 0.5, (role, t_err, t_ok, seq)
+        assert t_err < resumed <= t_ok + 0.05 and t_ok < math.inf, (role, t_err, resumed, t_ok, seq)
         assert int(vals["speed_messages_missing"]) in range(3000, 3801), vals      # 3.8 s silent, 5 each given up
         assert int(vals["speed_lost"]) in range(600, 1100), vals
     dc = last["railmr/damper_controller"]
