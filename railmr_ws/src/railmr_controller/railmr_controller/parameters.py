@@ -131,7 +131,7 @@ class ControllerParams:
     schedule_yaw_velocity_gain: tuple[float, ...] = (45.0, 45.0, 45.0, 45.0)
     schedule_lateral_velocity_gain: tuple[float, ...] = (40.0, 40.0, 40.0, 40.0)
     schedule_yaw_priority: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
-    schedule_current_rate_a_per_s: tuple[float, ...] = (8.0, 20.0, 15.0, 15.0)
+    schedule_current_rate_a_per_s: tuple[float, ...] = (10.0, 20.0, 15.0, 15.0)
     #: ``hinf``: designed from what a user has (issue 14): the controller's damper model (``identified``: the
     #: ``railmr damper identify`` result of ``semi_damper_model_file``, "" = the shipped one; ``table``: the
     #: plant's own Table 2) and the observer's accelerometer model (white noise, random-walk bias per sensor)

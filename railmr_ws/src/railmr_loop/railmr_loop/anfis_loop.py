@@ -63,7 +63,7 @@ def _data_from_runs(damper, runs, progress: Callable[[int, int], None] | None) -
 #: the exact inverse, so the data are the current law ANFIS has to reproduce
 ENVELOPE_CHAIN = "hinf-ideal-inverse"
 #: the damper-side current rate limits of the training runs (A/s per grid speed): the H18 schedule before A7, with
-#: which the shipped model was made (the shipped rates, 8 / 20 / 15 / 15, were then tuned with that model), so that
+#: which the shipped model was made (the shipped rates, 10 / 20 / 15 / 15, were then tuned with that model), so that
 #: ``railmr damper train-anfis --excitation envelope`` makes the shipped model again; a grid of another length trains
 #: with its own ``controller.schedule_current_rate_a_per_s``
 ENVELOPE_TRAINING_RATES_A_PER_S = (6.0, 12.0, 15.0, 15.0)

@@ -215,7 +215,7 @@
       schedule_yaw_velocity_gain: [45.0, 45.0, 45.0, 45.0]
       schedule_lateral_velocity_gain: [40.0, 40.0, 40.0, 40.0]
       schedule_yaw_priority: [1.0, 1.0, 1.0, 1.0]
-      schedule_current_rate_a_per_s: [8.0, 20.0, 15.0, 15.0]   # tuned on seeds 21-24 with the envelope ANFIS (A7): 200 km/h 8 A/s keeps the rear-bogie roll within 5 % (15: -12 %), 250: 20
+      schedule_current_rate_a_per_s: [10.0, 20.0, 15.0, 15.0]  # tuned with the envelope ANFIS (A7): 200 km/h 10 A/s, the fastest with the rear-bogie roll within 4 % on seeds 21-40 (11: -5.2 %, 15: -12 % on 21-24), 250: 20
       semi_damper_model: identified   # the controller's damper model: identified (railmr damper identify) | table (the plant's Table 2)
       semi_damper_model_file: ""      # "" = railmr_damper/data/damper_identified.yaml (rig data of Table 2, 2 % noise)
       semi_observer_noise_m_s2: 0.08  # the hinf observer's accelerometer white noise (m/s^2 RMS)
