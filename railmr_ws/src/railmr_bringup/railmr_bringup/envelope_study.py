@@ -14,6 +14,10 @@ re-designed for the truth instead: the bound of what estimating the load / dampe
 
 ``... tune [--seeds 21:24] --set KEY=VALUE ...``: a quick look on the tuning seeds.
 
+``... bands [--speed 300] [--seeds 21:24] [--chains hinf]``: where in frequency a chain wins or loses against
+passive and the MR dampers at 0 A: the mean over the seeds of each car-body acceleration's power in the bands of
+:data:`BANDS` (Welch).
+
 Every run is ``railmr_loop.engine.run`` through ``railmr_loop.batch.run_batch`` (both cores, 10 s runs).
 """
 from __future__ import annotations
@@ -24,6 +28,7 @@ import time
 
 import numpy as np
 import yaml
+from scipy.signal import welch
 
 from railmr_loop.batch import Job, run_batch
 from railmr_loop.chains import build_chain
@@ -48,6 +53,34 @@ ROBUST_CASES = {
     "all, damper -15 %": {"damper.force_scale": 0.85, "vehicle.m_c_scale": 1.2, **SENSORS},
 }
 OTHER = DOF_NAMES[3:]
+#: frequency bands of ``bands`` (Hz; the last one up to Nyquist)
+BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, float("inf")))
+
+
+def band_powers(signals: np.ndarray, dt: float, bands=BANDS, nperseg: int = 4096) -> np.ndarray:
+    """Power of each column of ``signals`` (n, m) in each band, (len(bands), m): the Welch one-sided PSD
+    (Hann window, segments of ``nperseg`` samples, half overlap, mean removed) integrated over the band.
+    Over bands that cover 0 to Nyquist the powers sum to the signals' variance (Parseval, within the
+    window's leakage)."""
+    f, pxx = welch(signals, fs=1.0 / dt, nperseg=min(nperseg, signals.shape[0]), axis=0)
+    df = f[1] - f[0]
+    return np.array([pxx[(f >= lo) & (f < hi)].sum(axis=0) * df for lo, hi in bands])
+
+
+def _carbody_bands(job: Job, result) -> np.ndarray:
+    """``run_batch`` reduce: the car-body accelerations' band powers (module level: picklable)."""
+    return band_powers(result.accelerations[:, :len(CARBODY)], result.dt)
+
+
+def bands_study(base: RailmrParams, speed: float, seeds, chains) -> dict:
+    """``label -> (len(BANDS), 3)`` mean band powers over ``seeds`` of ÿc, φ̈c, θ̈c at ``speed``."""
+    p = speed_params(base, speed)
+    labels = ["passive", "constant-0A", *chains]
+    jobs = [Job(c, p, s, key=c) for c in labels for s in seeds]
+    out = {c: np.zeros((len(BANDS), len(CARBODY))) for c in labels}
+    for j, r in zip(jobs, run_batch(jobs, reduce=_carbody_bands)):
+        out[j.key] += r / len(seeds)
+    return out
 
 
 def seed_range(text: str) -> list[int]:
@@ -202,9 +235,9 @@ def markdown(res: dict, chains) -> str:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("acceptance", "robust", "tune", "ramp"))
+    ap.add_argument("what", choices=("acceptance", "robust", "tune", "ramp", "bands"))
     ap.add_argument("--figure", default=None, help="ramp: the figure (.png)")
-    ap.add_argument("--seeds", default=None, help="a:b (default 201:220; tune: 21:24)")
+    ap.add_argument("--seeds", default=None, help="a:b (default 201:220; tune, bands: 21:24)")
     ap.add_argument("--speeds", default="200,250,300,350")
     ap.add_argument("--speed", type=float, default=300.0)
     ap.add_argument("--chains", default="hinf,hinf-unscheduled")
@@ -213,7 +246,7 @@ def main(argv=None) -> None:
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    seeds = seed_range(a.seeds or ("21:24" if a.what == "tune" else "201:220"))
+    seeds = seed_range(a.seeds or ("21:24" if a.what in ("tune", "bands") else "201:220"))
     over = {k: yaml.safe_load(v) for k, _, v in (s.partition("=") for s in a.set)}
     if a.duration is not None:
         over["simulation.duration_s"] = a.duration
@@ -230,6 +263,22 @@ def main(argv=None) -> None:
             ramp_figure(res, speed, grid, a.figure)
         print(json.dumps(jumps, indent=1))
         print(f"seed {seed}, {time.time() - t0:.0f} s")
+        return
+    if a.what == "bands":
+        res = bands_study(base, a.speed, seeds, chains)
+        head = " | ".join(f"{lo:g}-{hi:g} Hz" if np.isfinite(hi) else f"> {lo:g} Hz" for lo, hi in BANDS)
+        for k, axis in enumerate(CARBODY):
+            print(f"\n{axis} at {a.speed:g} km/h, band power (SI units squared), "
+                  f"mean over seeds {seeds[0]}-{seeds[-1]}")
+            print(f"| chain | RMS | {head} |\n|---|---|" + "---|" * len(BANDS))
+            for c, pw in res.items():
+                print(f"| {c} | {np.sqrt(pw[:, k].sum()):.4f} | " + " | ".join(f"{x:.2e}" for x in pw[:, k]) + " |")
+        print(f"\n({time.time() - t0:.0f} s)")
+        if a.json:
+            bands_hz = [[lo, hi if np.isfinite(hi) else None] for lo, hi in BANDS]
+            with open(a.json, "w") as f:
+                json.dump({"seeds": seeds, "speed_kmh": a.speed, "bands_hz": bands_hz,
+                           "axes": list(CARBODY), "power": {c: pw.tolist() for c, pw in res.items()}}, f, indent=1)
         return
     if a.what == "robust":
         res = {}
